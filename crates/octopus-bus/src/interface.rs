@@ -1,0 +1,113 @@
+//! The per-cycle exchange between the controller and a drive backend.
+
+use crate::cia402::{ControlWord, StatusWord};
+use octopus_robot::{AXIS_COUNT, AxisId};
+
+/// CiA 402 modes of operation (object 0x6060). Only the ones octopus uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(i8)]
+pub enum OperationMode {
+    /// No mode selected (drives power up like this).
+    #[default]
+    None = 0,
+    /// Cyclic synchronous position: a new target every cycle.
+    CyclicSyncPosition = 8,
+}
+
+/// What the controller sends one drive each cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DriveCommand {
+    /// Target actuator length (m), object 0x607A after scaling.
+    pub target_position_m: f64,
+    /// CiA 402 control word (0x6040).
+    pub control_word: ControlWord,
+    /// Mode of operation (0x6060).
+    pub mode: OperationMode,
+}
+
+/// What one drive reports each cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DriveFeedback {
+    /// Actual actuator length (m), 0x6064 after scaling.
+    pub position_m: f64,
+    /// Actual actuator velocity (m/s), 0x606C after scaling.
+    pub velocity_m_s: f64,
+    /// Motor current (A), signed: positive drives the actuator outward.
+    pub current_a: f64,
+    /// CiA 402 status word (0x6041).
+    pub status_word: StatusWord,
+    /// Error code (0x603F), 0 when no error.
+    pub error_code: u16,
+}
+
+/// The feedback of all 18 drives for one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BusFeedback {
+    /// Per axis, in [`AxisId`] index order.
+    pub axes: [DriveFeedback; AXIS_COUNT],
+}
+
+impl Default for BusFeedback {
+    fn default() -> Self {
+        BusFeedback {
+            axes: [DriveFeedback::default(); AXIS_COUNT],
+        }
+    }
+}
+
+/// Why a cycle's exchange failed. Each names what went wrong and where.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BusError {
+    /// No (valid) reply arrived in time.
+    #[error("bus cycle timed out: no valid reply within {timeout_us} us")]
+    Timeout {
+        /// The budget that ran out (µs).
+        timeout_us: u64,
+    },
+    /// The working counter says not every drive took part.
+    #[error("working counter {got}, expected {expected}: some drives did not exchange data")]
+    WorkingCounter {
+        /// What a full exchange gives.
+        expected: u16,
+        /// What came back.
+        got: u16,
+    },
+    /// The link (network interface) is down.
+    #[error("link down on {interface}")]
+    LinkDown {
+        /// The interface name.
+        interface: String,
+    },
+    /// A drive left its operational bus state (e.g. EtherCAT OP → SAFE-OP).
+    #[error("{axis}: bus state {state} (AL status code {al_status_code:#06x})")]
+    DriveBusState {
+        /// The drive.
+        axis: AxisId,
+        /// The state it is in now.
+        state: String,
+        /// The AL status code it reports.
+        al_status_code: u16,
+    },
+    /// Anything else the backend reports, with its own message.
+    #[error("{0}")]
+    Backend(String),
+}
+
+/// A drive backend: simulated robot, EtherCAT segment, …
+///
+/// `exchange` is called once per control cycle from the real-time thread; it
+/// must not allocate, lock or block beyond the bus I/O itself.
+pub trait DriveBus {
+    /// Sends `commands` and fills `feedback` with the drives' latest state.
+    ///
+    /// On error `feedback` holds the last known values and the controller
+    /// decides (ride through or safe stop) from the error.
+    fn exchange(
+        &mut self,
+        commands: &[DriveCommand; AXIS_COUNT],
+        feedback: &mut BusFeedback,
+    ) -> Result<(), BusError>;
+
+    /// The control period this backend runs at (s); 0.001 for 1 kHz.
+    fn cycle_period_s(&self) -> f64;
+}
