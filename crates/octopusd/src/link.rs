@@ -1,0 +1,96 @@
+//! What crosses between the real-time loop and the other threads. Everything
+//! is `Copy` and travels through preallocated wait-free rings (rtrb): the
+//! loop never allocates, locks or blocks to talk to the outside.
+
+/// A command for the loop, already parsed and range-checked by the server.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControlCommand {
+    /// Enable all drives, holding the current position.
+    Enable,
+    /// Disable all drives (only when resting at home or on the ground).
+    Disable,
+    /// Move the legs to home (minimum strokes).
+    Home,
+    /// Stand up from home.
+    Stand,
+    /// Sit down to home.
+    Sit,
+    /// Walk tripod steps.
+    Walk {
+        /// Number of steps.
+        steps: u32,
+        /// Stride (m), `None` for the gait's default.
+        stride_m: Option<f64>,
+        /// Heading in the horizontal plane (rad, 0 = forward, +π/2 = right).
+        heading_rad: f64,
+    },
+    /// Turn in place (rad, positive = left).
+    Turn {
+        /// Angle (rad).
+        angle_rad: f64,
+    },
+    /// Finish the current step, stand on all six legs.
+    Stop,
+    /// Quick stop every drive now.
+    Estop,
+    /// Clear a fault whose cause is gone.
+    ResetFault,
+    /// Capture the estimator's bias reference.
+    Calibrate,
+    /// The operator link was lost (deadman): finish the step and stop.
+    LinkLost,
+}
+
+/// A command with the id its reply will carry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Envelope {
+    /// Request id (unique per daemon run).
+    pub id: u64,
+    /// The command.
+    pub command: ControlCommand,
+}
+
+/// Why the loop refused a command (static text only: the loop does not allocate).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Refusal {
+    /// The mode the daemon was in.
+    pub mode: &'static str,
+    /// What is wrong.
+    pub reason: &'static str,
+}
+
+/// The loop's answer to an [`Envelope`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ack {
+    /// The request id.
+    pub id: u64,
+    /// Accepted, or why not.
+    pub result: Result<(), Refusal>,
+}
+
+/// The loop's state for status replies and live views, published every few cycles.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Snapshot {
+    /// Cycle number.
+    pub cycle: u64,
+    /// Control time (s).
+    pub time_s: f64,
+    /// Mode name.
+    pub mode: &'static str,
+    /// Gait phase name per leg.
+    pub legs: [&'static str; 6],
+    /// Motion in progress.
+    pub motion: Option<&'static str>,
+    /// Fault cause.
+    pub fault: Option<&'static str>,
+    /// Axis (0–17) or leg the fault names, if any.
+    pub fault_where: Option<u8>,
+    /// Steps completed in the current walk.
+    pub steps_done: u32,
+    /// Estimated vertical force per foot (N).
+    pub force_y_n: [f64; 6],
+    /// True body position (simulation only).
+    pub body_position_m: Option<[f64; 3]>,
+    /// The loop has finished (shut down).
+    pub finished: bool,
+}
