@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::sync::mpsc::{Receiver, Sender, TryRecvError};
+use std::sync::mpsc::{Receiver, Sender};
 use std::time::Duration;
 
 use crate::link::{Ack, Envelope, Refusal, Snapshot};
@@ -55,21 +55,16 @@ pub fn run(mut ports: LoopPorts, requests: Receiver<Pending>, shared: Arc<Shared
     let mut next_id = 1u64;
     let mut waiting: HashMap<u64, Sender<Result<(), Refusal>>> = HashMap::new();
     loop {
-        loop {
-            match requests.try_recv() {
-                Ok((command, reply)) => {
-                    let id = next_id;
-                    next_id += 1;
-                    if ports.commands.push(Envelope { id, command }).is_ok() {
-                        waiting.insert(id, reply);
-                    } else {
-                        let _ = reply.send(Err(Refusal {
-                            mode: "busy",
-                            reason: "command queue full; try again",
-                        }));
-                    }
-                }
-                Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => break,
+        while let Ok((command, reply)) = requests.try_recv() {
+            let id = next_id;
+            next_id += 1;
+            if ports.commands.push(Envelope { id, command }).is_ok() {
+                waiting.insert(id, reply);
+            } else {
+                let _ = reply.send(Err(Refusal {
+                    mode: "busy",
+                    reason: "command queue full; try again",
+                }));
             }
         }
         while let Ok(ack) = ports.acks.pop() {

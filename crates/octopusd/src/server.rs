@@ -114,7 +114,10 @@ pub fn serve_tcp(listener: TcpListener, shared: Arc<Shared>) {
 
 /// Reads one line of at most `MAX_REQUEST_BYTES`; an over-long line is
 /// consumed to its end and reported as `Err(len)`.
-fn read_bounded_line(r: &mut impl BufRead, buf: &mut Vec<u8>) -> std::io::Result<Option<Result<(), usize>>> {
+fn read_bounded_line(
+    r: &mut impl BufRead,
+    buf: &mut Vec<u8>,
+) -> std::io::Result<Option<Result<(), usize>>> {
     buf.clear();
     let mut total = 0usize;
     loop {
@@ -150,9 +153,14 @@ fn handle(reader: impl Read, mut writer: impl Write, shared: &Shared) {
             Ok(Some(Err(len))) => {
                 let e = ProtocolError::new(
                     ErrorCode::Malformed,
-                    format!("request line of {len} bytes exceeds the {MAX_REQUEST_BYTES}-byte limit"),
+                    format!(
+                        "request line of {len} bytes exceeds the {MAX_REQUEST_BYTES}-byte limit"
+                    ),
                 );
-                if writer.write_all(Reply::err("", e).to_line().as_bytes()).is_err() {
+                if writer
+                    .write_all(Reply::err("", e).to_line().as_bytes())
+                    .is_err()
+                {
                     return;
                 }
                 continue;
@@ -163,7 +171,10 @@ fn handle(reader: impl Read, mut writer: impl Write, shared: &Shared) {
             Ok(t) => t.trim_end_matches(['\n', '\r']),
             Err(_) => {
                 let e = ProtocolError::new(ErrorCode::Malformed, "request is not UTF-8");
-                if writer.write_all(Reply::err("", e).to_line().as_bytes()).is_err() {
+                if writer
+                    .write_all(Reply::err("", e).to_line().as_bytes())
+                    .is_err()
+                {
                     return;
                 }
                 continue;
@@ -284,7 +295,10 @@ fn answer(req: &Request, shared: &Shared) -> Reply {
         _ => {}
     }
     let Some(cmd) = to_command(req) else {
-        return Reply::err(name, ProtocolError::new(ErrorCode::Failed, "not a loop command"));
+        return Reply::err(
+            name,
+            ProtocolError::new(ErrorCode::Failed, "not a loop command"),
+        );
     };
     let (tx, rx) = mpsc::channel();
     let sent = shared
@@ -294,7 +308,10 @@ fn answer(req: &Request, shared: &Shared) -> Reply {
         .send((cmd, tx))
         .is_ok();
     if !sent {
-        return Reply::err(name, ProtocolError::new(ErrorCode::Failed, "the control loop has stopped"));
+        return Reply::err(
+            name,
+            ProtocolError::new(ErrorCode::Failed, "the control loop has stopped"),
+        );
     }
     match rx.recv_timeout(Duration::from_secs(2)) {
         Ok(Ok(())) => Reply::ok(name, None),
@@ -307,7 +324,10 @@ fn answer(req: &Request, shared: &Shared) -> Reply {
         ),
         Err(_) => Reply::err(
             name,
-            ProtocolError::new(ErrorCode::Failed, "the control loop did not answer within 2 s"),
+            ProtocolError::new(
+                ErrorCode::Failed,
+                "the control loop did not answer within 2 s",
+            ),
         ),
     }
 }
@@ -339,7 +359,10 @@ mod tests {
             read_bounded_line(&mut r, &mut buf).unwrap(),
             Some(Err(MAX_REQUEST_BYTES * 3 + 1))
         );
-        assert!(buf.len() <= MAX_REQUEST_BYTES + 1, "the huge line is not kept");
+        assert!(
+            buf.len() <= MAX_REQUEST_BYTES + 1,
+            "the huge line is not kept"
+        );
         assert_eq!(read_bounded_line(&mut r, &mut buf).unwrap(), Some(Ok(())));
         assert_eq!(buf, b"{\"cmd\":\"stop\"}\n");
         assert_eq!(read_bounded_line(&mut r, &mut buf).unwrap(), None);
