@@ -1,0 +1,699 @@
+//! The simulated robot: body, six legs, 18 drives and the terrain, stepped
+//! one 1 ms control cycle per [`DriveBus::exchange`].
+//!
+//! # Model
+//!
+//! State: body pose and twist (6-DoF rigid body) and the 18 actuator lengths
+//! and velocities. The leg linkages are massless except the thigh, a lumped
+//! mass at its centre of mass. Each sub-step:
+//!
+//! 1. every leg's configuration follows from its actuator lengths by the
+//!    plant's own forward map ([`crate::linkage`]);
+//! 2. the terrain pushes on each foot sphere (spring–damper, stick/slip);
+//! 3. the body (with the thighs riding on it) accelerates under foot forces,
+//!    gravity and the thighs' motion relative to the body, through its 6×6
+//!    spatial inertia about the body origin;
+//! 4. each actuator feels the load the linkage needs to balance the foot
+//!    force, thigh gravity and thigh inertia — by virtual work,
+//!    `load = −J_footᵀ·F_foot − J_comᵀ·m_t·(g − a_com)`, with `J = ∂p/∂l` of
+//!    the plant's own linkage model — and moves by
+//!    `m_r·a = F_motor − friction − load (+ end stop, brake)`;
+//! 5. semi-implicit Euler integration.
+//!
+//! Simplifications (documented, configurable where it matters): the thighs'
+//! rotational inertia rides with the body but its swing relative to the body
+//! is not fed back; the foot's spin is ignored at the contact point; the
+//! current loop is ideal; the motor force law F = η·Kt·I·2π/S holds in both
+//! directions; body–terrain contact is not modelled (end stops keep the
+//! body above the feet).
+
+use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
+use octopus_bus::cia402::Cia402State;
+use octopus_bus::{BusError, BusFeedback, DriveBus, DriveCommand};
+use octopus_kinematics::BodyPose;
+use octopus_robot::{AXIS_COUNT, AxisId, RobotDescription};
+
+use crate::drive::{AxisConstants, DriveConfig, InjectedFault, SimDrive};
+use crate::linkage::{LinkagePoints, LinkageState};
+use crate::scenario::{InitialPose, Scenario};
+use crate::terrain::{Anchor, ContactParameters, Terrain, foot_contact};
+use crate::truth::GroundTruth;
+
+type Vec3 = Vector3<f64>;
+type Mat3 = Matrix3<f64>;
+
+/// Gravity (m/s², world).
+pub const GRAVITY_M_S2: f64 = 9.81;
+/// The control period every exchange advances (s).
+pub const CYCLE_PERIOD_S: f64 = 0.001;
+/// Velocity below which Coulomb friction is regularised (m/s).
+const COULOMB_SMOOTHING_M_S: f64 = 1e-3;
+/// Feet of the standing pose in B (`robot-iii.md`), legs 1–6.
+pub const STANDING_FEET_BODY_M: [[f64; 3]; 6] = [
+    [-0.3, -0.85, -0.65],
+    [-0.45, -0.85, 0.0],
+    [-0.3, -0.85, 0.65],
+    [0.3, -0.85, -0.65],
+    [0.45, -0.85, 0.0],
+    [0.3, -0.85, 0.65],
+];
+
+/// Why a simulated robot could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// The initial pose needs a length outside an actuator's stroke.
+    #[error(
+        "scenario {scenario}: initial pose puts {axis} at {length_m:.4} m, outside its stroke [{min_m}, {max_m}] m"
+    )]
+    InitialPoseOutOfStroke {
+        /// Scenario name.
+        scenario: String,
+        /// The axis.
+        axis: AxisId,
+        /// Length needed (m).
+        length_m: f64,
+        /// Stroke minimum (m).
+        min_m: f64,
+        /// Stroke maximum (m).
+        max_m: f64,
+    },
+    /// The plant's forward map did not converge for a leg's initial lengths.
+    #[error(
+        "scenario {scenario}: leg {leg}: initial actuator lengths have no linkage configuration"
+    )]
+    InitialPoseUnreachable {
+        /// Scenario name.
+        scenario: String,
+        /// Leg number 1–6.
+        leg: usize,
+    },
+    /// A leg index passed to the API is not 0–5.
+    #[error("leg index {0} does not exist (0 to 5)")]
+    NoSuchLeg(usize),
+}
+
+/// One leg of the plant: its linkage, where it sits, its limits.
+#[derive(Debug, Clone)]
+struct LegPlant {
+    points: LinkagePoints,
+    rotation_bl: Mat3,
+    origin_b: Vec3,
+    foot_radius_m: f64,
+    strokes: [(f64, f64); 3],
+}
+
+/// Per-leg quantities of the current sub-step.
+#[derive(Debug, Clone, Copy)]
+struct LegWork {
+    state: LinkageState,
+    foot_b: Vec3,
+    com_b: Vec3,
+    j_foot_b: Mat3,
+    j_com_b: Mat3,
+    rotation_bt: Mat3,
+    force_w: Vec3,
+}
+
+/// The simulated Octopus III behind [`DriveBus`].
+#[derive(Debug, Clone)]
+pub struct SimRobot {
+    scenario_name: String,
+    substeps: u32,
+    legs: [LegPlant; 6],
+    axis: AxisConstants,
+    drive_cfg: DriveConfig,
+    coulomb_n: f64,
+    viscous_n_s_per_m: f64,
+    body_mass_kg: f64,
+    body_com_b: Vec3,
+    body_inertia_b: Mat3,
+    thigh_mass_kg: f64,
+    thigh_inertia_t: Mat3,
+    terrain: Terrain,
+    contact: ContactParameters,
+    // State.
+    time_s: f64,
+    cycle: u64,
+    position_m: Vec3,
+    rotation: UnitQuaternion<f64>,
+    velocity_m_s: Vec3,
+    angular_velocity_rad_s: Vec3,
+    length_m: [f64; AXIS_COUNT],
+    speed_m_s: [f64; AXIS_COUNT],
+    drives: [SimDrive; AXIS_COUNT],
+    warm_q: [Vec3; 6],
+    anchors: Vec<Anchor>,
+    thigh_rel_velocity_b: [Vec3; 6],
+    thigh_rel_accel_b: [Vec3; 6],
+    have_thigh_history: bool,
+    api_force_w: [Vec3; 6],
+    faults: Vec<crate::scenario::FaultEvent>,
+    next_fault: usize,
+    external: Vec<crate::scenario::ExternalForceEvent>,
+    rng: SplitMix64,
+    truth: GroundTruth,
+}
+
+fn skew(v: &Vec3) -> Mat3 {
+    Mat3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+impl SimRobot {
+    /// Builds the robot of `desc` in `scenario`'s world, places it in the
+    /// initial pose with its feet on the terrain, brakes applied, and lets it
+    /// settle for `scenario.initial.settle_s` before t = 0. The drives come up
+    /// in "switch on disabled" and must be enabled by the controller.
+    pub fn new(desc: &RobotDescription, scenario: &Scenario) -> Result<Self, SimError> {
+        let legs = desc.legs.each_ref().map(|l| {
+            let g = &l.geometry;
+            let st = g.strokes();
+            LegPlant {
+                points: LinkagePoints {
+                    u: [g.u(1), g.u(2)],
+                    s: [g.s(1), g.s(2)],
+                    foot_t: Vec3::new(g.foot_offset_m(), 0.0, 0.0),
+                    com_t: desc.mass.thigh_com_t_m,
+                },
+                rotation_bl: *l.mounting.rotation.matrix(),
+                origin_b: l.mounting.origin_m,
+                foot_radius_m: l.foot_radius_m,
+                strokes: [
+                    (st[0].min_m, st[0].max_m),
+                    (st[1].min_m, st[1].max_m),
+                    (st[2].min_m, st[2].max_m),
+                ],
+            }
+        });
+        let d = &desc.drive;
+        let axis = AxisConstants {
+            force_per_amp_n: d.screw_efficiency
+                * d.torque_constant_nm_per_a
+                * std::f64::consts::TAU
+                * d.gear_ratio
+                / d.screw_lead_m,
+            peak_current_a: d.peak_current_a,
+            max_speed_m_s: d.max_speed_m_s,
+            reflected_inertia_kg: d.reflected_inertia_kg.max(1e-3),
+            counts_per_m: d.counts_per_m,
+        };
+        let m = &desc.mass;
+        let primitives = scenario.terrain.primitive_count();
+        let mut robot = SimRobot {
+            scenario_name: scenario.name.clone(),
+            substeps: scenario.substeps,
+            legs,
+            axis,
+            drive_cfg: scenario.drives,
+            coulomb_n: d.coulomb_friction_n,
+            viscous_n_s_per_m: d.viscous_friction_n_s_per_m,
+            body_mass_kg: m.body_mass_kg,
+            body_com_b: m.body_com_m,
+            body_inertia_b: Mat3::from_diagonal(&m.body_inertia_kg_m2),
+            thigh_mass_kg: m.thigh_mass_kg,
+            thigh_inertia_t: Mat3::from_diagonal(&m.thigh_inertia_kg_m2),
+            terrain: scenario.terrain.clone(),
+            contact: scenario.contact,
+            time_s: 0.0,
+            cycle: 0,
+            position_m: Vec3::zeros(),
+            rotation: UnitQuaternion::identity(),
+            velocity_m_s: Vec3::zeros(),
+            angular_velocity_rad_s: Vec3::zeros(),
+            length_m: [0.0; AXIS_COUNT],
+            speed_m_s: [0.0; AXIS_COUNT],
+            drives: std::array::from_fn(|_| SimDrive::new()),
+            warm_q: [Vec3::zeros(); 6],
+            anchors: vec![Anchor::default(); 6 * primitives],
+            thigh_rel_velocity_b: [Vec3::zeros(); 6],
+            thigh_rel_accel_b: [Vec3::zeros(); 6],
+            have_thigh_history: false,
+            api_force_w: [Vec3::zeros(); 6],
+            faults: scenario.faults.clone(),
+            next_fault: 0,
+            external: scenario.external_forces.clone(),
+            rng: SplitMix64(scenario.seed ^ 0x6F63_746F_7075_7333),
+            truth: GroundTruth::default(),
+        };
+        robot.place(scenario)?;
+        // Settle with the brakes applied (drives not enabled) before t = 0.
+        let idle = [DriveCommand::default(); AXIS_COUNT];
+        let mut fb = BusFeedback::default();
+        let settle_cycles = (scenario.initial.settle_s / CYCLE_PERIOD_S).round() as u64;
+        let faults = std::mem::take(&mut robot.faults);
+        let external = std::mem::take(&mut robot.external);
+        for _ in 0..settle_cycles {
+            robot.cycle_once(&idle, &mut fb);
+        }
+        robot.faults = faults;
+        robot.external = external;
+        robot.time_s = 0.0;
+        robot.cycle = 0;
+        robot.truth.time_s = 0.0;
+        robot.truth.cycle = 0;
+        Ok(robot)
+    }
+
+    /// Puts the legs in the initial pose and the body on the terrain, at rest.
+    fn place(&mut self, scenario: &Scenario) -> Result<(), SimError> {
+        let mut max_height = f64::NEG_INFINITY;
+        for (i, leg) in self.legs.iter().enumerate() {
+            let lengths = match scenario.initial.pose {
+                InitialPose::Standing => {
+                    let foot_b = Vec3::from(STANDING_FEET_BODY_M[i]);
+                    let foot_l = leg.rotation_bl.transpose() * (foot_b - leg.origin_b);
+                    leg.points.lengths_of(&leg.points.q_for_foot(&foot_l))
+                }
+                InitialPose::Home => {
+                    Vec3::new(leg.strokes[0].0, leg.strokes[1].0, leg.strokes[2].0)
+                }
+            };
+            for k in 0..3 {
+                let (min_m, max_m) = leg.strokes[k];
+                if lengths[k] < min_m - 1e-9 || lengths[k] > max_m + 1e-9 {
+                    return Err(SimError::InitialPoseOutOfStroke {
+                        scenario: scenario.name.clone(),
+                        axis: AxisId::from_index(3 * i + k).expect("index < 18"),
+                        length_m: lengths[k],
+                        min_m,
+                        max_m,
+                    });
+                }
+                self.length_m[3 * i + k] = lengths[k].clamp(min_m, max_m);
+            }
+            let guess = leg.points.q_for_foot(&Vec3::new(0.8, 0.0, 0.0));
+            let st = leg.points.solve(&lengths, &guess).ok_or_else(|| {
+                SimError::InitialPoseUnreachable {
+                    scenario: scenario.name.clone(),
+                    leg: i + 1,
+                }
+            })?;
+            self.warm_q[i] = st.q;
+            let foot_b = leg.rotation_bl * st.foot_l + leg.origin_b;
+            let [x, z] = scenario.initial.position_xz_m;
+            let h = self.terrain.height_below(x + foot_b.x, z + foot_b.z);
+            max_height = max_height.max(h + leg.foot_radius_m - foot_b.y);
+        }
+        let [x, z] = scenario.initial.position_xz_m;
+        self.position_m = Vec3::new(x, max_height, z);
+        Ok(())
+    }
+
+    /// Simulated time since t = 0 (s).
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// Control cycles exchanged since t = 0.
+    pub fn cycle(&self) -> u64 {
+        self.cycle
+    }
+
+    /// The scenario's name.
+    pub fn scenario_name(&self) -> &str {
+        &self.scenario_name
+    }
+
+    /// What really happened in the last cycle.
+    pub fn ground_truth(&self) -> &GroundTruth {
+        &self.truth
+    }
+
+    /// The terrain the robot walks on.
+    pub fn terrain(&self) -> &Terrain {
+        &self.terrain
+    }
+
+    /// The CiA 402 state of one drive (as its status word also reports).
+    pub fn drive_state(&self, axis: AxisId) -> Cia402State {
+        self.drives[axis.index()].state()
+    }
+
+    /// Applies a constant force (N, world) to the centre of foot `leg_index`
+    /// (0–5) from the next cycle on, e.g. a hanging load; zero removes it.
+    /// Adds to any force the scenario applies.
+    pub fn set_foot_external_force(
+        &mut self,
+        leg_index: usize,
+        force_world_n: Vec3,
+    ) -> Result<(), SimError> {
+        let slot = self
+            .api_force_w
+            .get_mut(leg_index)
+            .ok_or(SimError::NoSuchLeg(leg_index))?;
+        *slot = force_world_n;
+        Ok(())
+    }
+
+    /// Injects a fault into one drive now (takes effect in the next cycle).
+    pub fn inject_fault(&mut self, axis: AxisId, fault: InjectedFault) {
+        let i = axis.index();
+        self.drives[i].inject(&fault, self.time_s, self.length_m[i]);
+    }
+
+    fn external_force(&self, leg: usize, t_s: f64) -> Vec3 {
+        let mut f = self.api_force_w[leg];
+        for e in &self.external {
+            if e.leg == leg && t_s >= e.from_s && t_s < e.until_s {
+                f += e.force_world_n;
+            }
+        }
+        f
+    }
+
+    /// One control cycle with valid commands.
+    fn cycle_once(&mut self, commands: &[DriveCommand; AXIS_COUNT], fb: &mut BusFeedback) {
+        while let Some(f) = self.faults.get(self.next_fault) {
+            if f.at_s > self.time_s + 1e-12 {
+                break;
+            }
+            let (axis, fault) = (f.axis, f.fault);
+            self.next_fault += 1;
+            self.inject_fault(axis, fault);
+        }
+        for (i, cmd) in commands.iter().enumerate() {
+            let mut c = *cmd;
+            // The drive receives integer counts.
+            c.target_position_m =
+                (c.target_position_m * self.axis.counts_per_m).round() / self.axis.counts_per_m;
+            self.drives[i].begin_cycle(
+                &c,
+                self.time_s,
+                self.length_m[i],
+                CYCLE_PERIOD_S,
+                &self.axis,
+            );
+        }
+        let n = self.substeps;
+        let dt = CYCLE_PERIOD_S / n as f64;
+        for k in 1..=n {
+            let last = k == n;
+            self.substep(dt, k as f64 / n as f64, last);
+        }
+        self.time_s += CYCLE_PERIOD_S;
+        self.cycle += 1;
+        for i in 0..AXIS_COUNT {
+            let noise = self.rng.normal() * self.drive_cfg.current_noise_a;
+            fb.axes[i] = self.drives[i].end_cycle(
+                &self.drive_cfg,
+                &self.axis,
+                self.time_s,
+                CYCLE_PERIOD_S,
+                self.length_m[i],
+                self.speed_m_s[i],
+                noise,
+            );
+        }
+        self.truth.time_s = self.time_s;
+        self.truth.cycle = self.cycle;
+    }
+
+    /// One physics sub-step of `dt` ending at fraction `frac` of the cycle.
+    fn substep(&mut self, dt: f64, frac: f64, record: bool) {
+        let r_wb = *self.rotation.to_rotation_matrix().matrix();
+        let r_bw = r_wb.transpose();
+        let w = self.angular_velocity_rad_s;
+        let g_w = Vec3::new(0.0, -GRAVITY_M_S2, 0.0);
+        let t_s = self.time_s + frac * CYCLE_PERIOD_S;
+        let primitives = self.terrain.primitive_count();
+
+        // 1–2. Legs and contacts.
+        let mut work = [None::<LegWork>; 6];
+        for (i, slot) in work.iter_mut().enumerate() {
+            let leg = &self.legs[i];
+            let lengths = Vec3::new(
+                self.length_m[3 * i],
+                self.length_m[3 * i + 1],
+                self.length_m[3 * i + 2],
+            );
+            let state = match leg.points.solve(&lengths, &self.warm_q[i]) {
+                Some(s) => s,
+                // Cannot happen inside the strokes; keep the last configuration.
+                None => leg.points.evaluate(&self.warm_q[i]),
+            };
+            self.warm_q[i] = state.q;
+            let j_foot_l = state.foot_per_length().unwrap_or_else(Mat3::zeros);
+            let j_com_l = state.com_per_length().unwrap_or_else(Mat3::zeros);
+            let foot_b = leg.rotation_bl * state.foot_l + leg.origin_b;
+            let com_b = leg.rotation_bl * state.com_l + leg.origin_b;
+            let j_foot_b = leg.rotation_bl * j_foot_l;
+            let j_com_b = leg.rotation_bl * j_com_l;
+            let ldot = Vec3::new(
+                self.speed_m_s[3 * i],
+                self.speed_m_s[3 * i + 1],
+                self.speed_m_s[3 * i + 2],
+            );
+            let r_foot = r_wb * foot_b;
+            let foot_w = self.position_m + r_foot;
+            let foot_v = self.velocity_m_s + w.cross(&r_foot) + r_wb * (j_foot_b * ldot);
+            let contact = foot_contact(
+                &self.terrain,
+                &self.contact,
+                &foot_w,
+                &foot_v,
+                leg.foot_radius_m,
+                &mut self.anchors[i * primitives..(i + 1) * primitives],
+            );
+            let ext = self.external_force(i, t_s);
+            let force_w = contact.force_n + ext;
+            // Thigh motion relative to the body (for its inertia).
+            let v_rel = j_com_b * ldot;
+            self.thigh_rel_accel_b[i] = if self.have_thigh_history {
+                (v_rel - self.thigh_rel_velocity_b[i]) / dt
+            } else {
+                Vec3::zeros()
+            };
+            self.thigh_rel_velocity_b[i] = v_rel;
+            if record {
+                let f = &mut self.truth.feet[i];
+                f.position_world_m = foot_w;
+                f.position_body_m = foot_b;
+                f.contact_force_world_n = contact.force_n;
+                f.contact_force_body_n = r_bw * contact.force_n;
+                f.external_force_world_n = ext;
+                f.total_force_world_n = force_w;
+                f.total_force_body_n = r_bw * force_w;
+                f.in_contact = contact.main_surface.is_some();
+                f.surface = contact.main_surface;
+                f.on_ground = contact.ground;
+                f.on_box_top = contact.box_top;
+                f.on_box_side = contact.box_side;
+                f.sliding = contact.sliding;
+            }
+            *slot = Some(LegWork {
+                state,
+                foot_b,
+                com_b,
+                j_foot_b,
+                j_com_b,
+                rotation_bt: leg.rotation_bl * state.rotation,
+                force_w,
+            });
+        }
+        self.have_thigh_history = true;
+        let work = work.map(|w| w.expect("every leg computed above"));
+
+        // 3. Body: 6×6 spatial inertia about the body origin (world axes).
+        let mut m6 = Matrix6::<f64>::zeros();
+        let mut rhs = Vector6::<f64>::zeros();
+        let add_mass = |m6: &mut Matrix6<f64>,
+                        rhs: &mut Vector6<f64>,
+                        mass: f64,
+                        r: &Vec3,
+                        inertia_w: &Mat3,
+                        extra_accel: &Vec3| {
+            let s = skew(r);
+            let mut blk = m6.fixed_view_mut::<3, 3>(0, 0);
+            blk += Mat3::identity() * mass;
+            let mut blk = m6.fixed_view_mut::<3, 3>(0, 3);
+            blk -= s * mass;
+            let mut blk = m6.fixed_view_mut::<3, 3>(3, 0);
+            blk += s * mass;
+            let mut blk = m6.fixed_view_mut::<3, 3>(3, 3);
+            blk += inertia_w - s * s * mass;
+            // Gravity, minus velocity-product and relative-motion terms.
+            let lin = mass * (g_w - w.cross(&w.cross(r)) - extra_accel);
+            let ang = r.cross(&lin) - w.cross(&(inertia_w * w));
+            let mut top = rhs.fixed_rows_mut::<3>(0);
+            top += lin;
+            let mut bot = rhs.fixed_rows_mut::<3>(3);
+            bot += ang;
+        };
+        let r_body = r_wb * self.body_com_b;
+        let i_body = r_wb * self.body_inertia_b * r_bw;
+        add_mass(
+            &mut m6,
+            &mut rhs,
+            self.body_mass_kg,
+            &r_body,
+            &i_body,
+            &Vec3::zeros(),
+        );
+        let mut thigh_extra = [Vec3::zeros(); 6];
+        for (i, lw) in work.iter().enumerate() {
+            let r_c = r_wb * lw.com_b;
+            let r_wt = r_wb * lw.rotation_bt;
+            let i_t = r_wt * self.thigh_inertia_t * r_wt.transpose();
+            thigh_extra[i] = 2.0 * w.cross(&(r_wb * self.thigh_rel_velocity_b[i]))
+                + r_wb * self.thigh_rel_accel_b[i];
+            add_mass(
+                &mut m6,
+                &mut rhs,
+                self.thigh_mass_kg,
+                &r_c,
+                &i_t,
+                &thigh_extra[i],
+            );
+            let r_f = r_wb * lw.foot_b;
+            let mut top = rhs.fixed_rows_mut::<3>(0);
+            top += lw.force_w;
+            let mut bot = rhs.fixed_rows_mut::<3>(3);
+            bot += r_f.cross(&lw.force_w);
+        }
+        let acc = m6
+            .cholesky()
+            .map(|c| c.solve(&rhs))
+            .unwrap_or_else(Vector6::zeros);
+        let a_o = Vec3::new(acc[0], acc[1], acc[2]);
+        let alpha = Vec3::new(acc[3], acc[4], acc[5]);
+
+        // 4. Actuator loads by virtual work, then the actuators.
+        let g_b = r_bw * g_w;
+        for (i, lw) in work.iter().enumerate() {
+            let r_c = r_wb * lw.com_b;
+            let a_c_w = a_o + alpha.cross(&r_c) + w.cross(&w.cross(&r_c)) + thigh_extra[i];
+            let f_b = r_bw * lw.force_w;
+            let thigh_b = self.thigh_mass_kg * (g_b - r_bw * a_c_w);
+            let load = -(lw.j_foot_b.transpose() * f_b) - lw.j_com_b.transpose() * thigh_b;
+            for k in 0..3 {
+                let ax = 3 * i + k;
+                self.actuator_step(ax, load[k], dt, frac, record);
+            }
+            let _ = lw.state;
+        }
+
+        // 5. Body integration (semi-implicit Euler).
+        self.velocity_m_s += a_o * dt;
+        self.angular_velocity_rad_s += alpha * dt;
+        self.position_m += self.velocity_m_s * dt;
+        self.rotation =
+            UnitQuaternion::from_scaled_axis(self.angular_velocity_rad_s * dt) * self.rotation;
+        self.rotation.renormalize_fast();
+
+        if record {
+            self.truth.body_pose = BodyPose {
+                rotation: self.rotation.to_rotation_matrix(),
+                position_m: self.position_m,
+            };
+            self.truth.body_velocity_world_m_s = self.velocity_m_s;
+            self.truth.body_angular_velocity_world_rad_s = self.angular_velocity_rad_s;
+            self.truth.actuator_length_m = self.length_m;
+            self.truth.actuator_velocity_m_s = self.speed_m_s;
+        }
+    }
+
+    /// Advances actuator `ax` by one sub-step under mechanism load `load_n`.
+    fn actuator_step(&mut self, ax: usize, load_n: f64, dt: f64, frac: f64, record: bool) {
+        let x = self.length_m[ax];
+        let v = self.speed_m_s[ax];
+        let out = self.drives[ax].substep(&self.drive_cfg, &self.axis, frac, dt, x, v);
+        let m_r = self.axis.reflected_inertia_kg;
+        let (min_m, max_m) = self.legs[ax / 3].strokes[ax % 3];
+        let k_s = self.drive_cfg.end_stop_stiffness_n_per_m;
+        let c_s = (k_s * m_r).sqrt();
+        let stop = if x < min_m {
+            (k_s * (min_m - x) - c_s * v).max(0.0)
+        } else if x > max_m {
+            (-k_s * (x - max_m) - c_s * v).min(0.0)
+        } else {
+            0.0
+        };
+        let friction =
+            self.coulomb_n * (v / COULOMB_SMOOTHING_M_S).tanh() + self.viscous_n_s_per_m * v;
+        let mut v_new;
+        if out.braked {
+            // Brake: a clutch that grips up to its holding force.
+            let needed = out.motor_force_n - load_n + stop;
+            let hold = self.drive_cfg.brake_holding_force_n;
+            if v == 0.0 && needed.abs() <= hold {
+                v_new = 0.0;
+            } else {
+                let dir = if v != 0.0 {
+                    v.signum()
+                } else {
+                    needed.signum()
+                };
+                let net = needed - friction - hold * dir;
+                v_new = v + net / m_r * dt;
+                if v_new * dir < 0.0 || (v == 0.0 && net * dir < 0.0) {
+                    v_new = 0.0;
+                }
+            }
+        } else {
+            let net = out.motor_force_n - friction - load_n + stop;
+            v_new = v + net / m_r * dt;
+        }
+        self.speed_m_s[ax] = v_new;
+        self.length_m[ax] = x + v_new * dt;
+        if record {
+            self.truth.actuator_load_n[ax] = load_n;
+            self.truth.motor_force_n[ax] = out.motor_force_n;
+            self.truth.motor_current_a[ax] = self.drives[ax].current_a();
+            self.truth.braked[ax] = out.braked;
+        }
+    }
+}
+
+impl DriveBus for SimRobot {
+    /// Advances the simulation by exactly one control period (1 ms).
+    ///
+    /// Rejects the whole cycle, without moving anything, if a target is not
+    /// finite or does not fit the drives' 32-bit position counts.
+    fn exchange(
+        &mut self,
+        commands: &[DriveCommand; AXIS_COUNT],
+        feedback: &mut BusFeedback,
+    ) -> Result<(), BusError> {
+        for (i, c) in commands.iter().enumerate() {
+            let counts = c.target_position_m * self.axis.counts_per_m;
+            if !counts.is_finite() || counts.abs() > i32::MAX as f64 {
+                let axis = AxisId::from_index(i).expect("index < 18");
+                return Err(BusError::Backend(format!(
+                    "{axis}: target position {} m is not a finite value within the drive's 32-bit counts; cycle not executed",
+                    c.target_position_m
+                )));
+            }
+        }
+        self.cycle_once(commands, feedback);
+        Ok(())
+    }
+
+    fn cycle_period_s(&self) -> f64 {
+        CYCLE_PERIOD_S
+    }
+}
+
+/// SplitMix64: a tiny, portable, seeded generator (bit-identical everywhere).
+#[derive(Debug, Clone)]
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in (0, 1].
+    fn uniform(&mut self) -> f64 {
+        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box–Muller).
+    fn normal(&mut self) -> f64 {
+        let u1 = self.uniform();
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}

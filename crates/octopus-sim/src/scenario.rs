@@ -1,0 +1,710 @@
+//! Scenarios: terrain, initial pose, noise seed, plant tuning, injected faults
+//! and external foot forces, loaded from TOML (`config/scenarios/*.toml`) and
+//! validated. Every rule a file can break gives a [`ScenarioError`] naming the
+//! file, the key path and the rule; unknown keys are rejected.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use octopus_robot::AxisId;
+use serde::Deserialize;
+
+use crate::drive::{DriveConfig, ERROR_INJECTED_DEFAULT, InjectedFault, PowerOffBehaviour};
+use crate::terrain::{ContactParameters, Slope, Terrain, TerrainBox};
+
+type Vec3 = Vector3<f64>;
+
+/// The built-in scenarios, by name: `(name, TOML text)`.
+pub const BUILTIN_SCENARIOS: [(&str, &str); 3] = [
+    ("flat", include_str!("../../../config/scenarios/flat.toml")),
+    (
+        "brick-10cm",
+        include_str!("../../../config/scenarios/brick-10cm.toml"),
+    ),
+    (
+        "bricks-20cm",
+        include_str!("../../../config/scenarios/bricks-20cm.toml"),
+    ),
+];
+
+/// Why a scenario could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Not valid TOML, or does not fit the schema (unknown or missing key,
+    /// wrong type); the message carries line, column and key.
+    #[error("{file}: {message}")]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value breaks a rule.
+    #[error("{file}: {key}: {rule}")]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// Key path, e.g. `faults[0].actuator`.
+        key: String,
+        /// The rule broken.
+        rule: String,
+    },
+    /// No built-in scenario has this name.
+    #[error("no built-in scenario {name:?} (have: flat, brick-10cm, bricks-20cm)")]
+    UnknownBuiltin {
+        /// The name asked for.
+        name: String,
+    },
+}
+
+impl ScenarioError {
+    /// The key path of an [`ScenarioError::Invalid`] error.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            ScenarioError::Invalid { key, .. } => Some(key),
+            _ => None,
+        }
+    }
+}
+
+/// Where the robot starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InitialPose {
+    /// The standing pose of `robot-iii.md`: feet at (∓0.3, −0.85, −0.65),
+    /// (∓0.45, −0.85, 0), (∓0.3, −0.85, 0.65) in B, on the ground, body level.
+    Standing,
+    /// All actuators at minimum stroke, feet on the ground, body level.
+    Home,
+}
+
+/// Initial state of the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InitialState {
+    /// The leg pose.
+    pub pose: InitialPose,
+    /// Body origin's world x and z (m); its height follows from the pose.
+    pub position_xz_m: [f64; 2],
+    /// Simulated time the plant runs, brakes applied, before t = 0 so that the
+    /// robot starts at rest on its feet (s).
+    pub settle_s: f64,
+}
+
+/// A fault injected at a time on one axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultEvent {
+    /// When (s, simulated time from t = 0).
+    pub at_s: f64,
+    /// Which drive.
+    pub axis: AxisId,
+    /// What happens.
+    pub fault: InjectedFault,
+}
+
+/// A known external force on a foot over a time window (e.g. a hanging load).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExternalForceEvent {
+    /// Leg index 0–5.
+    pub leg: usize,
+    /// Start (s).
+    pub from_s: f64,
+    /// End (s); infinite if the file gives none.
+    pub until_s: f64,
+    /// Force applied to the foot centre (N, world frame).
+    pub force_world_n: Vec3,
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Where it came from (a path or `<built-in NAME>`).
+    pub source: PathBuf,
+    /// Name.
+    pub name: String,
+    /// Seed of the current-noise generator.
+    pub seed: u64,
+    /// Physics sub-steps per 1 ms control cycle.
+    pub substeps: u32,
+    /// Terrain.
+    pub terrain: Terrain,
+    /// Start.
+    pub initial: InitialState,
+    /// Foot contact model.
+    pub contact: ContactParameters,
+    /// Servo tuning and limits.
+    pub drives: DriveConfig,
+    /// Injected faults, in time order.
+    pub faults: Vec<FaultEvent>,
+    /// External foot forces.
+    pub external_forces: Vec<ExternalForceEvent>,
+}
+
+// ---- the file schema -------------------------------------------------------
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: String,
+    seed: u64,
+    #[serde(default)]
+    simulation: RawSimulation,
+    #[serde(default)]
+    initial: RawInitial,
+    #[serde(default)]
+    terrain: RawTerrain,
+    #[serde(default)]
+    contact: RawContact,
+    #[serde(default)]
+    drives: RawDrives,
+    #[serde(default)]
+    faults: Vec<RawFault>,
+    #[serde(default)]
+    external_forces: Vec<RawExternalForce>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawSimulation {
+    substeps: Option<i64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawInitial {
+    pose: Option<String>,
+    position_xz_m: Option<[f64; 2]>,
+    settle_s: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawTerrain {
+    ground_height_m: Option<f64>,
+    slope: Option<RawSlope>,
+    #[serde(default)]
+    boxes: Vec<RawBox>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSlope {
+    angle_deg: f64,
+    start_z_m: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBox {
+    min_m: [f64; 3],
+    max_m: [f64; 3],
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawContact {
+    stiffness_n_per_m: Option<f64>,
+    damping_n_s_per_m: Option<f64>,
+    tangential_stiffness_n_per_m: Option<f64>,
+    tangential_damping_n_s_per_m: Option<f64>,
+    friction_coefficient: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawDrives {
+    position_bandwidth_hz: Option<f64>,
+    velocity_bandwidth_hz: Option<f64>,
+    following_error_window_m: Option<f64>,
+    following_error_timeout_s: Option<f64>,
+    current_noise_a: Option<f64>,
+    current_quantum_a: Option<f64>,
+    power_off: Option<String>,
+    brake_holding_force_n: Option<f64>,
+    end_stop_stiffness_n_per_m: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFault {
+    kind: String,
+    at_s: f64,
+    leg: i64,
+    actuator: i64,
+    error_code: Option<i64>,
+    amplitude_a: Option<f64>,
+    duration_s: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawExternalForce {
+    leg: i64,
+    from_s: f64,
+    until_s: Option<f64>,
+    force_n: [f64; 3],
+}
+
+// ---- loading ---------------------------------------------------------------
+
+impl Scenario {
+    /// Loads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// A built-in scenario by name (`flat`, `brick-10cm`, `bricks-20cm`);
+    /// works from any directory.
+    pub fn builtin(name: &str) -> Result<Self, ScenarioError> {
+        let (n, text) = BUILTIN_SCENARIOS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| ScenarioError::UnknownBuiltin {
+                name: name.to_string(),
+            })?;
+        Self::from_toml_str(text, Path::new(&format!("<built-in {n}.toml>")))
+    }
+
+    /// Parses and validates scenario text; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: &Path) -> Result<Self, ScenarioError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            file: file.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        Validator { file }.scenario(raw)
+    }
+}
+
+struct Validator<'a> {
+    file: &'a Path,
+}
+
+impl Validator<'_> {
+    fn err(&self, key: impl Into<String>, rule: impl Into<String>) -> ScenarioError {
+        ScenarioError::Invalid {
+            file: self.file.to_path_buf(),
+            key: key.into(),
+            rule: rule.into(),
+        }
+    }
+
+    fn finite(&self, key: &str, v: &[f64]) -> Result<(), ScenarioError> {
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(())
+        } else {
+            Err(self.err(key, "must be a finite number (no nan or inf)"))
+        }
+    }
+
+    fn positive(&self, key: &str, v: Option<f64>, default: f64) -> Result<f64, ScenarioError> {
+        let v = v.unwrap_or(default);
+        self.finite(key, &[v])?;
+        if v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(key, format!("must be greater than zero (got {v})")))
+        }
+    }
+
+    fn non_negative(&self, key: &str, v: Option<f64>, default: f64) -> Result<f64, ScenarioError> {
+        let v = v.unwrap_or(default);
+        self.finite(key, &[v])?;
+        if v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(key, format!("must not be negative (got {v})")))
+        }
+    }
+
+    fn axis(&self, key: &str, leg: i64, actuator: i64) -> Result<AxisId, ScenarioError> {
+        if !(1..=6).contains(&leg) {
+            return Err(self.err(
+                format!("{key}.leg"),
+                format!("leg numbers run from 1 to 6 (got {leg})"),
+            ));
+        }
+        if !(1..=3).contains(&actuator) {
+            return Err(self.err(
+                format!("{key}.actuator"),
+                format!("actuator numbers run from 1 to 3 (got {actuator})"),
+            ));
+        }
+        Ok(AxisId {
+            leg: leg as u8,
+            actuator: actuator as u8,
+        })
+    }
+
+    fn scenario(&self, raw: RawScenario) -> Result<Scenario, ScenarioError> {
+        if raw.name.trim().is_empty() {
+            return Err(self.err("name", "must not be empty"));
+        }
+        let substeps = raw.simulation.substeps.unwrap_or(4);
+        if !(1..=100).contains(&substeps) {
+            return Err(self.err(
+                "simulation.substeps",
+                format!("must be between 1 and 100 physics steps per 1 ms cycle (got {substeps})"),
+            ));
+        }
+        let initial = self.initial(&raw.initial)?;
+        let terrain = self.terrain(&raw.terrain)?;
+        let contact = self.contact(&raw.contact)?;
+        let drives = self.drives(&raw.drives)?;
+        let mut faults = raw
+            .faults
+            .iter()
+            .enumerate()
+            .map(|(i, f)| self.fault(&format!("faults[{i}]"), f))
+            .collect::<Result<Vec<_>, _>>()?;
+        faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        let external_forces = raw
+            .external_forces
+            .iter()
+            .enumerate()
+            .map(|(i, f)| self.external(&format!("external_forces[{i}]"), f))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Scenario {
+            source: self.file.to_path_buf(),
+            name: raw.name,
+            seed: raw.seed,
+            substeps: substeps as u32,
+            terrain,
+            initial,
+            contact,
+            drives,
+            faults,
+            external_forces,
+        })
+    }
+
+    fn initial(&self, r: &RawInitial) -> Result<InitialState, ScenarioError> {
+        let pose = match r.pose.as_deref().unwrap_or("standing") {
+            "standing" => InitialPose::Standing,
+            "home" => InitialPose::Home,
+            other => {
+                return Err(self.err(
+                    "initial.pose",
+                    format!("must be \"standing\" or \"home\" (got {other:?})"),
+                ));
+            }
+        };
+        let position_xz_m = r.position_xz_m.unwrap_or([0.0, 0.0]);
+        self.finite("initial.position_xz_m", &position_xz_m)?;
+        let settle_s = self.non_negative("initial.settle_s", r.settle_s, 0.5)?;
+        if settle_s > 10.0 {
+            return Err(self.err(
+                "initial.settle_s",
+                format!("must be at most 10 s (got {settle_s})"),
+            ));
+        }
+        Ok(InitialState {
+            pose,
+            position_xz_m,
+            settle_s,
+        })
+    }
+
+    fn terrain(&self, r: &RawTerrain) -> Result<Terrain, ScenarioError> {
+        let ground_height_m = r.ground_height_m.unwrap_or(0.0);
+        self.finite("terrain.ground_height_m", &[ground_height_m])?;
+        let slope = match &r.slope {
+            None => None,
+            Some(s) => {
+                self.finite("terrain.slope.angle_deg", &[s.angle_deg])?;
+                self.finite("terrain.slope.start_z_m", &[s.start_z_m])?;
+                if !(0.0..45.0).contains(&s.angle_deg) {
+                    return Err(self.err(
+                        "terrain.slope.angle_deg",
+                        format!("must be in [0, 45) degrees (got {})", s.angle_deg),
+                    ));
+                }
+                Some(Slope {
+                    angle_rad: s.angle_deg.to_radians(),
+                    start_z_m: s.start_z_m,
+                })
+            }
+        };
+        let mut boxes = Vec::with_capacity(r.boxes.len());
+        for (i, b) in r.boxes.iter().enumerate() {
+            let key = format!("terrain.boxes[{i}]");
+            self.finite(&format!("{key}.min_m"), &b.min_m)?;
+            self.finite(&format!("{key}.max_m"), &b.max_m)?;
+            for (axis, name) in ["x", "y", "z"].iter().enumerate() {
+                if b.min_m[axis] >= b.max_m[axis] {
+                    return Err(self.err(
+                        format!("{key}.max_m"),
+                        format!(
+                            "must exceed min_m in every coordinate ({name}: min {} >= max {})",
+                            b.min_m[axis], b.max_m[axis]
+                        ),
+                    ));
+                }
+            }
+            boxes.push(TerrainBox {
+                min_m: Vec3::from(b.min_m),
+                max_m: Vec3::from(b.max_m),
+            });
+        }
+        Ok(Terrain {
+            ground_height_m,
+            slope,
+            boxes,
+        })
+    }
+
+    fn contact(&self, r: &RawContact) -> Result<ContactParameters, ScenarioError> {
+        let d = ContactParameters::default();
+        let friction = self.non_negative(
+            "contact.friction_coefficient",
+            r.friction_coefficient,
+            d.friction_coefficient,
+        )?;
+        if friction > 3.0 {
+            return Err(self.err(
+                "contact.friction_coefficient",
+                format!("must be at most 3 (got {friction})"),
+            ));
+        }
+        Ok(ContactParameters {
+            stiffness_n_per_m: self.positive(
+                "contact.stiffness_n_per_m",
+                r.stiffness_n_per_m,
+                d.stiffness_n_per_m,
+            )?,
+            damping_n_s_per_m: self.non_negative(
+                "contact.damping_n_s_per_m",
+                r.damping_n_s_per_m,
+                d.damping_n_s_per_m,
+            )?,
+            tangential_stiffness_n_per_m: self.positive(
+                "contact.tangential_stiffness_n_per_m",
+                r.tangential_stiffness_n_per_m,
+                d.tangential_stiffness_n_per_m,
+            )?,
+            tangential_damping_n_s_per_m: self.non_negative(
+                "contact.tangential_damping_n_s_per_m",
+                r.tangential_damping_n_s_per_m,
+                d.tangential_damping_n_s_per_m,
+            )?,
+            friction_coefficient: friction,
+        })
+    }
+
+    fn drives(&self, r: &RawDrives) -> Result<DriveConfig, ScenarioError> {
+        let d = DriveConfig::default();
+        let power_off = match r.power_off.as_deref() {
+            None | Some("brake") => PowerOffBehaviour::Brake,
+            Some("free-wheel") => PowerOffBehaviour::FreeWheel,
+            Some(other) => {
+                return Err(self.err(
+                    "drives.power_off",
+                    format!("must be \"brake\" or \"free-wheel\" (got {other:?})"),
+                ));
+            }
+        };
+        let cfg = DriveConfig {
+            position_bandwidth_hz: self.positive(
+                "drives.position_bandwidth_hz",
+                r.position_bandwidth_hz,
+                d.position_bandwidth_hz,
+            )?,
+            velocity_bandwidth_hz: self.positive(
+                "drives.velocity_bandwidth_hz",
+                r.velocity_bandwidth_hz,
+                d.velocity_bandwidth_hz,
+            )?,
+            following_error_window_m: self.positive(
+                "drives.following_error_window_m",
+                r.following_error_window_m,
+                d.following_error_window_m,
+            )?,
+            following_error_timeout_s: self.non_negative(
+                "drives.following_error_timeout_s",
+                r.following_error_timeout_s,
+                d.following_error_timeout_s,
+            )?,
+            current_noise_a: self.non_negative(
+                "drives.current_noise_a",
+                r.current_noise_a,
+                d.current_noise_a,
+            )?,
+            current_quantum_a: self.non_negative(
+                "drives.current_quantum_a",
+                r.current_quantum_a,
+                d.current_quantum_a,
+            )?,
+            power_off,
+            brake_holding_force_n: self.positive(
+                "drives.brake_holding_force_n",
+                r.brake_holding_force_n,
+                d.brake_holding_force_n,
+            )?,
+            end_stop_stiffness_n_per_m: self.positive(
+                "drives.end_stop_stiffness_n_per_m",
+                r.end_stop_stiffness_n_per_m,
+                d.end_stop_stiffness_n_per_m,
+            )?,
+        };
+        if cfg.velocity_bandwidth_hz < 2.0 * cfg.position_bandwidth_hz {
+            return Err(self.err(
+                "drives.velocity_bandwidth_hz",
+                format!(
+                    "must be at least twice drives.position_bandwidth_hz ({} Hz) for a stable cascade (got {} Hz)",
+                    cfg.position_bandwidth_hz, cfg.velocity_bandwidth_hz
+                ),
+            ));
+        }
+        if cfg.velocity_bandwidth_hz > 200.0 {
+            return Err(self.err(
+                "drives.velocity_bandwidth_hz",
+                format!(
+                    "must be at most 200 Hz (the simulated loop runs at the physics rate; got {} Hz)",
+                    cfg.velocity_bandwidth_hz
+                ),
+            ));
+        }
+        Ok(cfg)
+    }
+
+    fn fault(&self, key: &str, f: &RawFault) -> Result<FaultEvent, ScenarioError> {
+        self.finite(&format!("{key}.at_s"), &[f.at_s])?;
+        if f.at_s < 0.0 {
+            return Err(self.err(
+                format!("{key}.at_s"),
+                format!("must not be negative (got {})", f.at_s),
+            ));
+        }
+        let axis = self.axis(key, f.leg, f.actuator)?;
+        let only = |field: &str, present: bool, kinds: &str| {
+            if present {
+                Err(self.err(
+                    format!("{key}.{field}"),
+                    format!("only allowed for kind {kinds} (this fault is {:?})", f.kind),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        let duration = |required: bool| -> Result<f64, ScenarioError> {
+            match f.duration_s {
+                None if required => Err(self.err(
+                    format!("{key}.duration_s"),
+                    format!("is required for kind {:?}", f.kind),
+                )),
+                None => Ok(f64::INFINITY),
+                Some(d) => {
+                    self.finite(&format!("{key}.duration_s"), &[d])?;
+                    if d > 0.0 {
+                        Ok(d)
+                    } else {
+                        Err(self.err(
+                            format!("{key}.duration_s"),
+                            format!("must be greater than zero (got {d})"),
+                        ))
+                    }
+                }
+            }
+        };
+        let fault = match f.kind.as_str() {
+            "drive-fault" => {
+                only("amplitude_a", f.amplitude_a.is_some(), "\"current-spike\"")?;
+                only(
+                    "duration_s",
+                    f.duration_s.is_some(),
+                    "\"current-spike\" or \"stuck-encoder\"",
+                )?;
+                let code = f.error_code.unwrap_or(ERROR_INJECTED_DEFAULT as i64);
+                if !(1..=0xFFFF).contains(&code) {
+                    return Err(self.err(
+                        format!("{key}.error_code"),
+                        format!("must be a 16-bit CiA 402 error code 0x0001-0xFFFF (got {code})"),
+                    ));
+                }
+                InjectedFault::DriveFault {
+                    error_code: code as u16,
+                }
+            }
+            "current-spike" => {
+                only("error_code", f.error_code.is_some(), "\"drive-fault\"")?;
+                let a = f.amplitude_a.ok_or_else(|| {
+                    self.err(
+                        format!("{key}.amplitude_a"),
+                        "is required for kind \"current-spike\"",
+                    )
+                })?;
+                self.finite(&format!("{key}.amplitude_a"), &[a])?;
+                InjectedFault::CurrentSpike {
+                    amplitude_a: a,
+                    duration_s: duration(true)?,
+                }
+            }
+            "stuck-encoder" => {
+                only("error_code", f.error_code.is_some(), "\"drive-fault\"")?;
+                only("amplitude_a", f.amplitude_a.is_some(), "\"current-spike\"")?;
+                InjectedFault::StuckEncoder {
+                    duration_s: duration(false)?,
+                }
+            }
+            other => {
+                return Err(self.err(
+                    format!("{key}.kind"),
+                    format!(
+                        "must be \"drive-fault\", \"current-spike\" or \"stuck-encoder\" (got {other:?})"
+                    ),
+                ));
+            }
+        };
+        Ok(FaultEvent {
+            at_s: f.at_s,
+            axis,
+            fault,
+        })
+    }
+
+    fn external(
+        &self,
+        key: &str,
+        f: &RawExternalForce,
+    ) -> Result<ExternalForceEvent, ScenarioError> {
+        if !(1..=6).contains(&f.leg) {
+            return Err(self.err(
+                format!("{key}.leg"),
+                format!("leg numbers run from 1 to 6 (got {})", f.leg),
+            ));
+        }
+        self.finite(&format!("{key}.from_s"), &[f.from_s])?;
+        self.finite(&format!("{key}.force_n"), &f.force_n)?;
+        let until_s = match f.until_s {
+            None => f64::INFINITY,
+            Some(u) => {
+                self.finite(&format!("{key}.until_s"), &[u])?;
+                if u <= f.from_s {
+                    return Err(self.err(
+                        format!("{key}.until_s"),
+                        format!("must be later than from_s ({} s), got {u} s", f.from_s),
+                    ));
+                }
+                u
+            }
+        };
+        Ok(ExternalForceEvent {
+            leg: f.leg as usize - 1,
+            from_s: f.from_s,
+            until_s,
+            force_world_n: Vec3::from(f.force_n),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;
