@@ -138,6 +138,9 @@ pub struct SimDrive {
     stuck_until_s: f64,
     spike_a: f64,
     spike_until_s: f64,
+    /// The status word has shown "fault reaction active" once: the reaction
+    /// (power stage off) completes at the start of the next cycle.
+    reaction_reported: bool,
 }
 
 impl Default for SimDrive {
@@ -166,6 +169,7 @@ impl SimDrive {
             stuck_until_s: 0.0,
             spike_a: 0.0,
             spike_until_s: 0.0,
+            reaction_reported: false,
         }
     }
 
@@ -231,8 +235,12 @@ impl SimDrive {
         if self.stuck_at_m.is_some() && t_s >= self.stuck_until_s {
             self.stuck_at_m = None;
         }
-        // The fault reaction (power stage off, brake per config) takes one cycle.
-        self.device.fault_reaction_done();
+        // The fault reaction (power stage off, brake per config) is reported
+        // for one cycle, then the drive is in fault.
+        if self.reaction_reported {
+            self.device.fault_reaction_done();
+            self.reaction_reported = false;
+        }
         let before = self.device.state();
         let was_following = self.following();
         let after = self.device.step(cmd.control_word, false);
@@ -317,7 +325,13 @@ impl SimDrive {
             self.integrator_n += ki * ev * dt_s;
         }
         let f_cmd = kv * ev + self.integrator_n;
-        let i_cmd = f_cmd / c.force_per_amp_n;
+        let mut i_cmd = f_cmd / c.force_per_amp_n;
+        // Voltage limit: near top speed the back-EMF leaves no headroom, so the
+        // force in the direction of motion fades to zero at 1.1 x max speed.
+        if i_cmd * v_m_s > 0.0 && v_m_s.abs() > c.max_speed_m_s {
+            let fade = (1.0 - (v_m_s.abs() - c.max_speed_m_s) / (0.1 * c.max_speed_m_s)).max(0.0);
+            i_cmd *= fade;
+        }
         self.saturated = i_cmd.abs() > c.peak_current_a;
         self.current_a = i_cmd.clamp(-c.peak_current_a, c.peak_current_a);
         DriveOutput {
@@ -352,6 +366,9 @@ impl SimDrive {
             self.following_time_s = 0.0;
         }
         let mut bits = self.device.status_bits();
+        if self.device.state() == Cia402State::FaultReactionActive {
+            self.reaction_reported = true;
+        }
         if following {
             bits |= StatusWord::FOLLOWS_TARGET;
             if err.abs() < 1e-4 {

@@ -37,7 +37,9 @@ mod truth;
 
 pub use drive::{DriveConfig, InjectedFault, PowerOffBehaviour};
 pub use linkage::{LinkagePoints, LinkageState};
-pub use robot::{CYCLE_PERIOD_S, GRAVITY_M_S2, STANDING_FEET_BODY_M, SimError, SimRobot};
+pub use robot::{
+    CYCLE_PERIOD_S, GRAVITY_M_S2, STANDING_FEET_BODY_M, SimError, SimRobot, UJOINT_LIMIT_RAD,
+};
 pub use scenario::{
     BUILTIN_SCENARIOS, ExternalForceEvent, FaultEvent, InitialPose, InitialState, Scenario,
     ScenarioError,

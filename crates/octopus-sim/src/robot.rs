@@ -48,6 +48,15 @@ pub const GRAVITY_M_S2: f64 = 9.81;
 pub const CYCLE_PERIOD_S: f64 = 0.001;
 /// Velocity below which Coulomb friction is regularised (m/s).
 const COULOMB_SMOOTHING_M_S: f64 = 1e-3;
+/// Mechanical range of the universal joint U1 in α and β (rad). Assumed
+/// (not published): 60°, the range the controller's kinematics guarantees.
+/// Beyond it a stiff stop acts on the thigh, so that a runaway actuator
+/// (stuck encoder, free-wheeling drive) cannot drive the linkage into its
+/// singularity (β ≈ 80°).
+pub const UJOINT_LIMIT_RAD: f64 = 60.0 * std::f64::consts::PI / 180.0;
+/// Stiffness (N·m/rad) and damping (N·m·s/rad) of the universal-joint stops.
+const UJOINT_STOP_STIFFNESS: f64 = 2.0e4;
+const UJOINT_STOP_DAMPING: f64 = 300.0;
 /// Feet of the standing pose in B (`robot-iii.md`), legs 1–6.
 pub const STANDING_FEET_BODY_M: [[f64; 3]; 6] = [
     [-0.3, -0.85, -0.65],
@@ -112,6 +121,8 @@ struct LegWork {
     j_com_b: Mat3,
     rotation_bt: Mat3,
     force_w: Vec3,
+    /// J̇_com·l̇ (m/s², body frame).
+    jdot_ldot: Vec3,
 }
 
 /// The simulated Octopus III behind [`DriveBus`].
@@ -145,6 +156,7 @@ pub struct SimRobot {
     anchors: Vec<Anchor>,
     thigh_rel_velocity_b: [Vec3; 6],
     thigh_rel_accel_b: [Vec3; 6],
+    j_com_prev: [Mat3; 6],
     have_thigh_history: bool,
     api_force_w: [Vec3; 6],
     faults: Vec<crate::scenario::FaultEvent>,
@@ -226,6 +238,7 @@ impl SimRobot {
             anchors: vec![Anchor::default(); 6 * primitives],
             thigh_rel_velocity_b: [Vec3::zeros(); 6],
             thigh_rel_accel_b: [Vec3::zeros(); 6],
+            j_com_prev: [Mat3::zeros(); 6],
             have_thigh_history: false,
             api_force_w: [Vec3::zeros(); 6],
             faults: scenario.faults.clone(),
@@ -239,11 +252,17 @@ impl SimRobot {
         let idle = [DriveCommand::default(); AXIS_COUNT];
         let mut fb = BusFeedback::default();
         let settle_cycles = (scenario.initial.settle_s / CYCLE_PERIOD_S).round() as u64;
+        // Settling places the robot: brakes hold even if the scenario's
+        // drives free-wheel when unpowered (that applies from t = 0 on), and
+        // neither faults nor external forces act yet.
         let faults = std::mem::take(&mut robot.faults);
         let external = std::mem::take(&mut robot.external);
+        let power_off = robot.drive_cfg.power_off;
+        robot.drive_cfg.power_off = crate::drive::PowerOffBehaviour::Brake;
         for _ in 0..settle_cycles {
             robot.cycle_once(&idle, &mut fb);
         }
+        robot.drive_cfg.power_off = power_off;
         robot.faults = faults;
         robot.external = external;
         robot.time_s = 0.0;
@@ -455,14 +474,15 @@ impl SimRobot {
             );
             let ext = self.external_force(i, t_s);
             let force_w = contact.force_n + ext;
-            // Thigh motion relative to the body (for its inertia).
-            let v_rel = j_com_b * ldot;
-            self.thigh_rel_accel_b[i] = if self.have_thigh_history {
-                (v_rel - self.thigh_rel_velocity_b[i]) / dt
+            // Thigh motion relative to the body (for its inertia):
+            // v = J_c·l̇, a = J_c·l̈ + J̇_c·l̇ (J̇_c by difference over the sub-step).
+            self.thigh_rel_velocity_b[i] = j_com_b * ldot;
+            let jdot_ldot = if self.have_thigh_history {
+                (j_com_b - self.j_com_prev[i]) * ldot / dt
             } else {
                 Vec3::zeros()
             };
-            self.thigh_rel_velocity_b[i] = v_rel;
+            self.j_com_prev[i] = j_com_b;
             if record {
                 let f = &mut self.truth.feet[i];
                 f.position_world_m = foot_w;
@@ -487,6 +507,7 @@ impl SimRobot {
                 j_com_b,
                 rotation_bt: leg.rotation_bl * state.rotation,
                 force_w,
+                jdot_ldot,
             });
         }
         self.have_thigh_history = true;
@@ -533,6 +554,9 @@ impl SimRobot {
             let r_c = r_wb * lw.com_b;
             let r_wt = r_wb * lw.rotation_bt;
             let i_t = r_wt * self.thigh_inertia_t * r_wt.transpose();
+            // The thigh's motion relative to the body: Coriolis now, and the
+            // relative acceleration of the previous sub-step (a one-step lag;
+            // the thighs are 60 of 270 kg, so the lagged coupling is stable).
             thigh_extra[i] = 2.0 * w.cross(&(r_wb * self.thigh_rel_velocity_b[i]))
                 + r_wb * self.thigh_rel_accel_b[i];
             add_mass(
@@ -560,15 +584,39 @@ impl SimRobot {
         let g_b = r_bw * g_w;
         for (i, lw) in work.iter().enumerate() {
             let r_c = r_wb * lw.com_b;
-            let a_c_w = a_o + alpha.cross(&r_c) + w.cross(&w.cross(&r_c)) + thigh_extra[i];
+            // Thigh CoM acceleration without the J_c·l̈ part, which is
+            // treated implicitly in the actuators' mass matrix below.
+            let a_known_w = a_o
+                + alpha.cross(&r_c)
+                + w.cross(&w.cross(&r_c))
+                + 2.0 * w.cross(&(r_wb * self.thigh_rel_velocity_b[i]));
             let f_b = r_bw * lw.force_w;
-            let thigh_b = self.thigh_mass_kg * (g_b - r_bw * a_c_w);
-            let load = -(lw.j_foot_b.transpose() * f_b) - lw.j_com_b.transpose() * thigh_b;
-            for k in 0..3 {
-                let ax = 3 * i + k;
-                self.actuator_step(ax, load[k], dt, frac, record);
+            let thigh_b = self.thigh_mass_kg * (g_b - r_bw * a_known_w - lw.jdot_ldot);
+            let mut load = -(lw.j_foot_b.transpose() * f_b) - lw.j_com_b.transpose() * thigh_b;
+            // Universal-joint stops: a generalised force on (α, β), carried by
+            // the actuators through (∂l/∂q)⁻ᵀ.
+            let q = lw.state.q;
+            if q.x.abs() > UJOINT_LIMIT_RAD || q.y.abs() > UJOINT_LIMIT_RAD {
+                if let Some(inv) = lw.state.dl_dq.try_inverse() {
+                    let ldot = Vec3::new(
+                        self.speed_m_s[3 * i],
+                        self.speed_m_s[3 * i + 1],
+                        self.speed_m_s[3 * i + 2],
+                    );
+                    let qdot = inv * ldot;
+                    let mut tau = Vec3::zeros();
+                    for k in 0..2 {
+                        let over = q[k].abs() - UJOINT_LIMIT_RAD;
+                        if over > 0.0 {
+                            tau[k] = -q[k].signum() * UJOINT_STOP_STIFFNESS * over
+                                - UJOINT_STOP_DAMPING * qdot[k];
+                        }
+                    }
+                    load -= inv.transpose() * tau;
+                }
             }
-            let _ = lw.state;
+            let ldd = self.leg_actuators(i, &load, &lw.j_com_b, dt, frac, record);
+            self.thigh_rel_accel_b[i] = lw.j_com_b * ldd + lw.jdot_ldot;
         }
 
         // 5. Body integration (semi-implicit Euler).
@@ -591,55 +639,97 @@ impl SimRobot {
         }
     }
 
-    /// Advances actuator `ax` by one sub-step under mechanism load `load_n`.
-    fn actuator_step(&mut self, ax: usize, load_n: f64, dt: f64, frac: f64, record: bool) {
-        let x = self.length_m[ax];
-        let v = self.speed_m_s[ax];
-        let out = self.drives[ax].substep(&self.drive_cfg, &self.axis, frac, dt, x, v);
+    /// Advances leg `leg`'s three actuators by one sub-step under the
+    /// mechanism load `load_n` (everything but the thigh's J_c·l̈ inertia,
+    /// which enters the leg's 3×3 mass matrix m_r·I + m_t·J_cᵀ·J_c: the thigh
+    /// can weigh as much as the reflected inertia once seen through J_c, too
+    /// much to lag explicitly). Returns l̈.
+    fn leg_actuators(
+        &mut self,
+        leg: usize,
+        load_n: &Vec3,
+        j_com_b: &Mat3,
+        dt: f64,
+        frac: f64,
+        record: bool,
+    ) -> Vec3 {
         let m_r = self.axis.reflected_inertia_kg;
-        let (min_m, max_m) = self.legs[ax / 3].strokes[ax % 3];
         let k_s = self.drive_cfg.end_stop_stiffness_n_per_m;
         let c_s = (k_s * m_r).sqrt();
-        let stop = if x < min_m {
-            (k_s * (min_m - x) - c_s * v).max(0.0)
-        } else if x > max_m {
-            (-k_s * (x - max_m) - c_s * v).min(0.0)
-        } else {
-            0.0
-        };
-        let friction =
-            self.coulomb_n * (v / COULOMB_SMOOTHING_M_S).tanh() + self.viscous_n_s_per_m * v;
-        let mut v_new;
-        if out.braked {
-            // Brake: a clutch that grips up to its holding force.
-            let needed = out.motor_force_n - load_n + stop;
-            let hold = self.drive_cfg.brake_holding_force_n;
-            if v == 0.0 && needed.abs() <= hold {
-                v_new = 0.0;
+        let hold = self.drive_cfg.brake_holding_force_n;
+        let mut rhs = Vec3::zeros();
+        let mut locked = [false; 3];
+        let mut slip_dir = [0.0; 3];
+        let mut motor = [0.0; 3];
+        let mut braked = [false; 3];
+        for k in 0..3 {
+            let ax = 3 * leg + k;
+            let x = self.length_m[ax];
+            let v = self.speed_m_s[ax];
+            let out = self.drives[ax].substep(&self.drive_cfg, &self.axis, frac, dt, x, v);
+            motor[k] = out.motor_force_n;
+            braked[k] = out.braked;
+            let (min_m, max_m) = self.legs[leg].strokes[k];
+            let stop = if x < min_m {
+                (k_s * (min_m - x) - c_s * v).max(0.0)
+            } else if x > max_m {
+                (-k_s * (x - max_m) - c_s * v).min(0.0)
             } else {
-                let dir = if v != 0.0 {
-                    v.signum()
+                0.0
+            };
+            let friction =
+                self.coulomb_n * (v / COULOMB_SMOOTHING_M_S).tanh() + self.viscous_n_s_per_m * v;
+            let needed = out.motor_force_n - load_n[k] + stop;
+            rhs[k] = needed - friction;
+            if out.braked {
+                // The brake is a clutch that grips up to its holding force.
+                if v == 0.0 && needed.abs() <= hold {
+                    locked[k] = true;
                 } else {
-                    needed.signum()
-                };
-                let net = needed - friction - hold * dir;
-                v_new = v + net / m_r * dt;
-                if v_new * dir < 0.0 || (v == 0.0 && net * dir < 0.0) {
-                    v_new = 0.0;
+                    let dir = if v != 0.0 {
+                        v.signum()
+                    } else {
+                        needed.signum()
+                    };
+                    slip_dir[k] = dir;
+                    rhs[k] -= hold * dir;
                 }
             }
-        } else {
-            let net = out.motor_force_n - friction - load_n + stop;
-            v_new = v + net / m_r * dt;
         }
-        self.speed_m_s[ax] = v_new;
-        self.length_m[ax] = x + v_new * dt;
-        if record {
-            self.truth.actuator_load_n[ax] = load_n;
-            self.truth.motor_force_n[ax] = out.motor_force_n;
-            self.truth.motor_current_a[ax] = self.drives[ax].current_a();
-            self.truth.braked[ax] = out.braked;
+        let mut mass = Mat3::identity() * m_r + j_com_b.transpose() * j_com_b * self.thigh_mass_kg;
+        for k in 0..3 {
+            if locked[k] {
+                for j in 0..3 {
+                    mass[(k, j)] = 0.0;
+                    mass[(j, k)] = 0.0;
+                }
+                mass[(k, k)] = 1.0;
+                rhs[k] = 0.0;
+            }
         }
+        let ldd = mass
+            .cholesky()
+            .map(|c| c.solve(&rhs))
+            .unwrap_or_else(|| rhs / m_r);
+        let inertial = j_com_b.transpose() * (j_com_b * ldd) * self.thigh_mass_kg;
+        for k in 0..3 {
+            let ax = 3 * leg + k;
+            let v = self.speed_m_s[ax];
+            let mut v_new = if locked[k] { 0.0 } else { v + ldd[k] * dt };
+            if slip_dir[k] != 0.0 && v_new * slip_dir[k] < 0.0 {
+                // The slipping brake stopped the actuator: it grips again.
+                v_new = 0.0;
+            }
+            self.speed_m_s[ax] = v_new;
+            self.length_m[ax] += v_new * dt;
+            if record {
+                self.truth.actuator_load_n[ax] = load_n[k] + inertial[k];
+                self.truth.motor_force_n[ax] = motor[k];
+                self.truth.motor_current_a[ax] = self.drives[ax].current_a();
+                self.truth.braked[ax] = braked[k];
+            }
+        }
+        ldd
     }
 }
 
