@@ -1,0 +1,64 @@
+//! Indirect foot-force estimation for Octopus III (paper sections 3.3 and
+//! 4.1): the three motor currents of each leg, minus the actuator and thigh
+//! model terms that are not contact, mapped through the leg's force Jacobian
+//! to the force the environment applies to the foot; and contact detection
+//! (touchdown, obstacle) on that force.
+//!
+//! Pure: no clock, no I/O, no allocation per cycle. Build a
+//! [`ContactEstimation`] (or a [`ForceEstimator`] and a [`ContactDetector`])
+//! from the robot description and an [`EstimationConfig`], then call
+//! `update` once per control cycle.
+#![deny(missing_docs)]
+
+mod calibration;
+mod config;
+mod contact;
+mod estimator;
+pub mod filter;
+
+pub use calibration::{Calibration, CalibrationError, config_id};
+pub use config::{
+    CalibrationConfig, CompensationConfig, ConfigError, ContactConfig, EstimationConfig,
+    FilterConfig, FilterKind, MAX_DEBOUNCE_CYCLES, MAX_FIR_TAPS,
+};
+pub use contact::{
+    ContactDetector, ContactError, ContactEvent, ContactEventKind, ContactEvents, LegContact,
+    MAX_EVENTS_PER_CYCLE,
+};
+pub use estimator::{
+    CalibrationStatus, EstimateError, EstimatorInput, ForceEstimate, ForceEstimator, LegEstimate,
+    ModelTerms,
+};
+
+use octopus_robot::RobotDescription;
+
+/// The estimator and the detector run together: the usual per-cycle entry point.
+#[derive(Debug, Clone)]
+pub struct ContactEstimation {
+    /// The force estimator.
+    pub estimator: ForceEstimator,
+    /// The contact detector fed with its body-frame forces.
+    pub detector: ContactDetector,
+}
+
+impl ContactEstimation {
+    /// Both, for a robot and a config (validated here).
+    pub fn new(desc: &RobotDescription, config: &EstimationConfig) -> Result<Self, ConfigError> {
+        Ok(ContactEstimation {
+            estimator: ForceEstimator::new(desc, config)?,
+            detector: ContactDetector::new(&config.contact),
+        })
+    }
+
+    /// One cycle: estimate, then detect on the body-frame forces (with the
+    /// estimate's cycle index). On an error the detector is not fed and keeps
+    /// its state.
+    pub fn update(
+        &mut self,
+        input: &EstimatorInput,
+    ) -> Result<(&ForceEstimate, &ContactEvents), EstimateError> {
+        let est = self.estimator.update(input)?;
+        let events = self.detector.update(est.cycle, &est.forces_body_n());
+        Ok((est, events))
+    }
+}
