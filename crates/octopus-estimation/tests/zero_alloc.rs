@@ -3,7 +3,8 @@
 //! checked with a counting global allocator over thousands of cycles.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use octopus_estimation::{ContactEstimation, EstimationConfig, EstimatorInput, FilterKind};
 use octopus_kinematics::{LEG_COUNT, Vec3};
@@ -11,12 +12,20 @@ use octopus_robot::RobotDescription;
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
+thread_local! {
+    /// Counting is per thread: the test harness's own threads allocate at
+    /// will (printing, bookkeeping) and must not be blamed on the estimator.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+fn counting() -> bool {
+    COUNTING.try_with(Cell::get).unwrap_or(false)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if counting() {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: forwarded unchanged to the system allocator.
@@ -29,7 +38,7 @@ unsafe impl GlobalAlloc for Counting {
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if counting() {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: forwarded unchanged to the system allocator.
@@ -94,7 +103,7 @@ fn six_leg_estimate_and_detection_never_allocate() {
         let mut events = 0;
         let mut sum = 0.0;
         ALLOCATIONS.store(0, Ordering::Relaxed);
-        COUNTING.store(true, Ordering::Relaxed);
+        COUNTING.set(true);
         for (k, input) in data.iter().enumerate() {
             if k == 100 {
                 pipe.estimator.start_calibration_cycles(50).unwrap();
@@ -103,7 +112,7 @@ fn six_leg_estimate_and_detection_never_allocate() {
             events += ev.len();
             sum += est.legs[0].force_body_n.norm();
         }
-        COUNTING.store(false, Ordering::Relaxed);
+        COUNTING.set(false);
         let n = ALLOCATIONS.load(Ordering::Relaxed);
         assert_eq!(n, 0, "{kind:?}: {n} allocations in 5000 cycles");
         // The loop really did work: events fired and forces were computed.
