@@ -15,6 +15,8 @@ mod config;
 mod contact;
 mod estimator;
 pub mod filter;
+#[cfg(feature = "report")]
+pub mod report;
 
 pub use calibration::{Calibration, CalibrationError, config_id};
 pub use config::{
