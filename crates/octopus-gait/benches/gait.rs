@@ -1,1 +1,2 @@
+//! Cost of one gait cycle (see docs/benchmarks.md).
 fn main() {}

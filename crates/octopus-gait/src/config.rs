@@ -47,13 +47,17 @@ pub struct GaitConfig {
     pub default_step_m: f64,
     /// Default turn per step for in-place turns (10°, in radians).
     pub default_turn_step_rad: f64,
-    /// After a descent reaches the bottom of the workspace, wait this long
-    /// for a late touchdown flag before reporting "no ground" (0.1 s: the
-    /// detector lags about 20 ms).
-    pub touchdown_timeout_s: f64,
+    /// How late a contact flag may be (0.1 s; the detector's FIR filter lags
+    /// about 20 ms). A descent that reaches the bottom of the workspace waits
+    /// this long before reporting "no ground", and a flag still set from the
+    /// previous move is believed after this long.
+    pub detection_latency_s: f64,
     /// The centre of mass must stay this far inside the support polygon
     /// before a group may lift (0.05 m).
     pub min_stability_margin_m: f64,
+    /// Standing up and sitting down move the feet across in the air this far
+    /// below the home height (0.03 m; the workspace's top is concave at home).
+    pub transit_drop_m: f64,
     /// Measured foot farther than this from its target halts the gait (0.05 m).
     pub max_tracking_error_m: f64,
 }
@@ -96,8 +100,9 @@ impl Default for GaitConfig {
             stroke_margin_m: 0.005,
             default_step_m: 0.1,
             default_turn_step_rad: 10f64.to_radians(),
-            touchdown_timeout_s: 0.1,
+            detection_latency_s: 0.1,
             min_stability_margin_m: 0.05,
+            transit_drop_m: 0.03,
             max_tracking_error_m: 0.05,
         }
     }
@@ -189,8 +194,9 @@ impl GaitConfig {
         non_negative("stroke_margin_m", self.stroke_margin_m)?;
         positive("default_step_m", self.default_step_m)?;
         positive("default_turn_step_rad", self.default_turn_step_rad)?;
-        positive("touchdown_timeout_s", self.touchdown_timeout_s)?;
+        positive("detection_latency_s", self.detection_latency_s)?;
         non_negative("min_stability_margin_m", self.min_stability_margin_m)?;
+        positive("transit_drop_m", self.transit_drop_m)?;
         positive("max_tracking_error_m", self.max_tracking_error_m)?;
         Ok(())
     }
@@ -222,11 +228,15 @@ mod tests {
         let mut c = GaitConfig::default();
         c.swing.speed_m_s = f64::NAN;
         assert_eq!(c.validate().unwrap_err().key, "swing.speed_m_s");
-        let mut c = GaitConfig::default();
-        c.min_foot_depth_m = 0.9;
+        let c = GaitConfig {
+            min_foot_depth_m: 0.9,
+            ..GaitConfig::default()
+        };
         assert_eq!(c.validate().unwrap_err().key, "min_foot_depth_m");
-        let mut c = GaitConfig::default();
-        c.max_retries = 0;
+        let c = GaitConfig {
+            max_retries: 0,
+            ..GaitConfig::default()
+        };
         assert_eq!(c.validate().unwrap_err().key, "max_retries");
     }
 }

@@ -18,6 +18,13 @@ pub struct MotionLimits {
     pub decel_m_s2: f64,
 }
 
+/// Limits of a move that never happens (placeholder segments of zero length).
+pub(crate) const STILL: MotionLimits = MotionLimits {
+    speed_m_s: 1.0,
+    accel_m_s2: 1.0,
+    decel_m_s2: 1.0,
+};
+
 /// A rest-to-rest move over `length_m` with a trapezoidal velocity profile,
 /// triangular when the move is too short to reach the cruise speed.
 #[derive(Debug, Clone, Copy, PartialEq)]

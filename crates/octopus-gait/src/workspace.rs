@@ -70,6 +70,18 @@ impl Workspace {
     /// Actuator lengths for foot `p` (B) of leg `leg`, if every one is at
     /// least the margin inside its stroke and (when enforced) the height limit holds.
     pub fn lengths(&self, leg: usize, p: &Vec3, height: HeightLimit) -> Option<Vec3> {
+        self.lengths_with_margin(leg, p, height, self.margin_m)
+    }
+
+    /// As [`Workspace::lengths`] with another stroke margin (0 for moves that
+    /// start or end at home, which is at the minimum stroke).
+    pub fn lengths_with_margin(
+        &self,
+        leg: usize,
+        p: &Vec3,
+        height: HeightLimit,
+        margin_m: f64,
+    ) -> Option<Vec3> {
         if height == HeightLimit::Enforced && p.y > self.max_foot_y_m + 1e-12 {
             return None;
         }
@@ -77,7 +89,7 @@ impl Workspace {
             .inverse(&self.mountings[leg].to_leg(p))
             .ok()?;
         let inside = (0..3).all(|k| {
-            let s = self.strokes[leg][k].shrunk(self.margin_m);
+            let s = self.strokes[leg][k].shrunk(margin_m);
             s.contains(sol.lengths_m[k])
         });
         inside.then_some(sol.lengths_m)
