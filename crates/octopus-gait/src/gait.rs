@@ -21,6 +21,8 @@ use crate::workspace::{HeightLimit, Workspace};
 /// Bisection steps when shrinking a body height change to what the
 /// workspace allows.
 const HEIGHT_BISECTIONS: u32 = 12;
+/// Candidate body heights tried between the preferred and the lowest.
+const HEIGHT_SAMPLES: u32 = 10;
 /// A body raise below this is none (m).
 const MIN_RAISE_M: f64 = 1e-3;
 
@@ -843,7 +845,11 @@ impl Gait {
                 for i in 0..LEG_COUNT {
                     self.legs[i].set_target(mv.at(i, s));
                 }
-                if mv.is_done() {
+                if let (true, Some(reason)) = (mv.is_done(), w.abort) {
+                    self.mode = Mode::Standing;
+                    self.last_fault = Some(reason);
+                    self.event = Some(GaitEvent::Aborted(reason));
+                } else if mv.is_done() {
                     self.steps_done += 1;
                     self.event = Some(GaitEvent::StepDone {
                         steps: self.steps_done,
@@ -929,11 +935,13 @@ impl Gait {
 
     /// Every swinging leg is down: finish the command, or plan the body move.
     fn end_swing(&mut self, w: &mut Walk) {
-        if let Some(reason) = w.abort {
-            self.mode = Mode::Standing;
-            self.last_fault = Some(reason);
-            self.event = Some(GaitEvent::Aborted(reason));
-            return;
+        if w.abort.is_some() {
+            // Settle: no step, only the body height back to standing
+            // (it may have been raised for the obstacle).
+            w.motion = Motion {
+                t: Vec3::zeros(),
+                yaw_rad: 0.0,
+            };
         }
         if w.closing {
             self.mode = Mode::Standing;
@@ -942,13 +950,18 @@ impl Gait {
         }
         let start = self.targets();
         let highest = start.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max);
-        let dy0 = highest + self.cfg.standing_height_m;
+        // Preferred: the highest stance foot back at the standing height. If
+        // the workspace does not allow that, the change closest to it, down
+        // to the highest foot reaching its height limit (the body lowered).
+        let dy_best = highest + self.cfg.standing_height_m;
+        let dy_low = highest + self.cfg.min_foot_depth_m;
         let make = |lambda: f64| {
+            let dy = dy_best + (dy_low - dy_best) * lambda;
             SyncMove::new(
                 start,
                 [true; LEG_COUNT],
                 MoveKind::Rigid {
-                    t: w.motion.t + Vec3::new(0.0, lambda * dy0, 0.0),
+                    t: w.motion.t + Vec3::new(0.0, dy, 0.0),
                     yaw_rad: w.motion.yaw_rad,
                 },
                 &self.cfg.body,
@@ -962,23 +975,37 @@ impl Gait {
                 false,
             )
         };
-        let lambda = if check(1.0).is_ok() {
-            1.0
-        } else if let Err(leg) = check(0.0) {
-            self.halt(HaltReason::BodyMoveOutOfWorkspace { leg: leg as u8 + 1 });
+        let mut found = None;
+        let mut first_err = 0;
+        for k in 0..=HEIGHT_SAMPLES {
+            let lambda = f64::from(k) / f64::from(HEIGHT_SAMPLES);
+            match check(lambda) {
+                Ok(()) => {
+                    found = Some(lambda);
+                    break;
+                }
+                Err(leg) if k == 0 => first_err = leg,
+                Err(_) => {}
+            }
+        }
+        let Some(mut hi) = found else {
+            self.halt(HaltReason::BodyMoveOutOfWorkspace {
+                leg: first_err as u8 + 1,
+            });
             return;
-        } else {
-            let (mut lo, mut hi) = (0.0, 1.0);
+        };
+        if hi > 0.0 {
+            let mut lo = hi - 1.0 / f64::from(HEIGHT_SAMPLES);
             for _ in 0..HEIGHT_BISECTIONS {
                 let mid = 0.5 * (lo + hi);
                 if check(mid).is_ok() {
-                    lo = mid;
-                } else {
                     hi = mid;
+                } else {
+                    lo = mid;
                 }
             }
-            lo
-        };
+        }
+        let lambda = hi;
         w.phase = WalkPhase::BodyMove(make(lambda));
     }
 }

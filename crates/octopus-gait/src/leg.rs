@@ -364,7 +364,8 @@ impl LegMachine {
             );
             let up = Vec3::new(back.x, back.y + cfg.back_off_up_m, back.z);
             let top = ws.farthest_along(self.index, &back, &up, HeightLimit::Enforced);
-            if top.y > end.y {
+            // Prefer the path that backs away, unless the diagonal gains more.
+            if top.y >= end.y - 1e-9 {
                 end = top;
             }
         }

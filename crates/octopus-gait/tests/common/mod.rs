@@ -17,6 +17,8 @@ use octopus_robot::{RobotDescription, Side};
 
 /// Cycle time (s): the 1 kHz loop.
 pub const DT_S: f64 = 0.001;
+/// Sum of the stance legs' deflections under the robot's weight (m): stiff.
+const TOTAL_DEFLECTION_M: f64 = 0.003;
 /// A pinned foot unpins when it rises this far above its pin (m).
 const UNPIN_RISE_M: f64 = 0.003;
 /// Body origin height when resting on its belly (m): the feet touch the
@@ -46,8 +48,9 @@ impl Brick {
 #[derive(Debug, Clone, Default)]
 pub struct Terrain {
     pub bricks: Vec<Brick>,
-    /// The ground plane exists only where z < `ground_ends_z` (a cliff edge).
-    pub ground_ends_z: Option<f64>,
+    /// The ground plane exists only where z > `cliff_z` (forward is −z: a
+    /// cliff edge ahead of the robot).
+    pub cliff_z: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -62,7 +65,7 @@ impl Terrain {
     /// contact whose normal is mostly vertical is ground, otherwise obstacle.
     pub fn touch(&self, c: Vec3, r: f64) -> Touch {
         let mut t = Touch::default();
-        let ground_here = self.ground_ends_z.is_none_or(|z| c.z < z);
+        let ground_here = self.cliff_z.is_none_or(|z| c.z > z);
         if ground_here && c.y - r <= TOUCH_EPS_M {
             t.ground = true;
             t.penetration_m = t.penetration_m.max(r - c.y);
@@ -105,6 +108,11 @@ pub struct Plant {
     delay: usize,
     history: VecDeque<[(bool, bool); 6]>,
     pub max_slip_m: f64,
+    /// Largest vertical deflection of a pinned foot from its pin (m).
+    pub max_deflection_m: f64,
+    pub max_slip_leg: usize,
+    pub max_slip_step: u64,
+    pub steps: u64,
 }
 
 impl Plant {
@@ -139,6 +147,10 @@ impl Plant {
             delay: delay_cycles,
             history: VecDeque::new(),
             max_slip_m: 0.0,
+            max_deflection_m: 0.0,
+            max_slip_leg: 0,
+            max_slip_step: 0,
+            steps: 0,
         };
         p.apply(feet_b);
         p
@@ -154,6 +166,8 @@ impl Plant {
 
     /// Moves the feet to `targets` (B); the pinned feet carry the body.
     pub fn apply(&mut self, targets: [Vec3; 6]) {
+        self.steps += 1;
+        let previous_b = self.feet_b_m;
         self.feet_b_m = targets;
         let pins: Vec<usize> = (0..6).filter(|&i| self.pinned[i]).collect();
         if !pins.is_empty() {
@@ -172,32 +186,58 @@ impl Plant {
                 self.body_yaw_rad = cross.atan2(dot);
             }
             self.body_pos_m = mean_w - self.rot() * mean_b;
-            // Rigid legs on a level body: the foot pushing deepest sets the
-            // height, the others hover (unloaded) within UNPIN_RISE_M.
-            self.body_pos_m.y = pins
+            // Every stance leg is a stiff unilateral spring: foot i alone
+            // would hold the body at h_i; the body settles where the
+            // deflections of the loaded feet add up to TOTAL_DEFLECTION_M
+            // (feet above that level carry nothing).
+            let mut h: Vec<f64> = pins
                 .iter()
                 .map(|&i| self.pin_w_m[i].y - targets[i].y)
-                .fold(self.belly_y_m, f64::max);
+                .collect();
+            h.sort_by(|a, b| b.total_cmp(a));
+            let mut y = h[0] - TOTAL_DEFLECTION_M;
+            let mut sum = 0.0;
+            for k in 0..h.len() {
+                sum += h[k];
+                y = (sum - TOTAL_DEFLECTION_M) / (k + 1) as f64;
+                if k + 1 == h.len() || y >= h[k + 1] {
+                    break;
+                }
+            }
+            self.body_pos_m.y = y.max(self.belly_y_m);
         }
         for i in 0..6 {
             self.feet_w_m[i] = self.to_world(&targets[i]);
             if self.pinned[i] {
                 let d = self.feet_w_m[i] - self.pin_w_m[i];
+                self.max_deflection_m = self.max_deflection_m.max(d.y.abs());
                 if d.y > UNPIN_RISE_M {
                     self.pinned[i] = false;
-                } else {
-                    self.max_slip_m = self.max_slip_m.max(d.x.hypot(d.z));
+                } else if d.x.hypot(d.z) > self.max_slip_m {
+                    self.max_slip_m = d.x.hypot(d.z);
+                    self.max_slip_leg = i;
+                    self.max_slip_step = self.steps;
                 }
             }
         }
         for i in 0..6 {
             self.touch[i] = self.terrain.touch(self.feet_w_m[i], self.foot_radius_m);
-            if !self.pinned[i] && self.touch[i].ground {
+            // A foot that touches a top face while moving mostly sideways
+            // slides over it (reported as ground contact, not carrying the
+            // body); one that presses down is pinned.
+            let step = targets[i] - previous_b[i];
+            let pressing = step.y < -1e-12 && step.x.hypot(step.z) <= -step.y;
+            if !self.pinned[i] && self.touch[i].ground && pressing {
                 self.pinned[i] = true;
                 self.pin_w_m[i] = self.feet_w_m[i];
             }
         }
-        let flags = std::array::from_fn(|i| (self.pinned[i], self.touch[i].obstacle));
+        let flags = std::array::from_fn(|i| {
+            (
+                self.pinned[i] || self.touch[i].ground,
+                self.touch[i].obstacle,
+            )
+        });
         self.history.push_back(flags);
         while self.history.len() > self.delay + 1 {
             self.history.pop_front();
@@ -370,7 +410,9 @@ impl Sim {
                 self.metrics.lowest_body_y_m.min(self.plant.body_pos_m.y);
         }
         for (i, t) in self.plant.touch.iter().enumerate() {
-            if t.penetration_m > self.metrics.max_penetration_m {
+            // Stance feet deflect (see max_deflection_m); this is about
+            // moving feet pushing into the terrain.
+            if !self.plant.pinned[i] && t.penetration_m > self.metrics.max_penetration_m {
                 self.metrics.max_penetration_m = t.penetration_m;
                 self.metrics.max_penetration_at =
                     (self.metrics.cycles, i, out.state, out.legs[i].phase);
