@@ -1,0 +1,2 @@
+//! Cost of one gait cycle (see docs/benchmarks.md).
+fn main() {}
