@@ -24,7 +24,8 @@ pub enum Request {
     /// Sit down to home.
     Sit,
     /// Walk `steps` tripod steps of `stride_m` towards `heading_deg`
-    /// (0 = forward, 90 = right, 180 = backward, -90 = left).
+    /// (0 = forward, 90 = left, 180 = backward, -90 = right: counter-clockwise
+    /// seen from above, like `turn`).
     Walk {
         /// Number of tripod steps (each moves one tripod).
         steps: u32,

@@ -73,6 +73,11 @@ impl CycleStats {
         self.buckets[idx].fetch_add(1, Ordering::Relaxed);
     }
 
+    /// Overruns so far (one atomic load, for the per-cycle record).
+    pub fn snapshot_overruns(&self) -> u32 {
+        self.overruns.load(Ordering::Relaxed).min(u32::MAX as u64) as u32
+    }
+
     /// Reads the statistics.
     pub fn snapshot(&self) -> StatsSnapshot {
         let cycles = self.cycles.load(Ordering::Relaxed);

@@ -65,6 +65,11 @@ impl TelemetryConsumer {
         self.dropped.load(Ordering::Relaxed)
     }
 
+    /// The shared drop counter (for status reports from other threads).
+    pub fn dropped_counter(&self) -> Arc<AtomicU64> {
+        self.dropped.clone()
+    }
+
     /// Whether the producer is gone (the loop ended).
     pub fn is_abandoned(&self) -> bool {
         self.inner.is_abandoned()

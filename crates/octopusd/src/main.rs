@@ -1,17 +1,154 @@
-//! `octopusd`: the daemon that owns the robot.
-//!
-//! Work in progress: the building blocks (operator server, loop links,
-//! bridge, telemetry writer, systemd notification) are here; the control
-//! loop is wired to the estimator, gait and simulated robot as those land.
+//! `octopusd`: the octopus leg-controller daemon. See `octopusd --help`.
 
-#![allow(dead_code)] // building blocks are wired into the loop in the next commits
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
-mod bridge;
-mod link;
-mod logging;
-mod notify;
-mod server;
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use octopus_rt::RtConfig;
+use octopusd::daemon::{BackendChoice, DaemonOptions};
 
-fn main() -> anyhow::Result<()> {
-    anyhow::bail!("octopusd: the control loop is not integrated yet (see docs/status.md)")
+/// The octopus leg controller for Octopus III.
+#[derive(Debug, Parser)]
+#[command(name = "octopusd", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the daemon (the default).
+    Run(RunArgs),
+    /// The main job: run the daemon on the simulated robot, walk onto the
+    /// paper's bricks through the operator interface, write log and report.
+    Demo(octopusd::demo::DemoArgs),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum BackendKind {
+    /// The built-in simulated robot.
+    Sim,
+    /// EtherCAT drives on `--interface`.
+    Ethercat,
+}
+
+#[derive(Debug, Clone, Args)]
+struct RunArgs {
+    /// Robot description (default: the built-in config/octopus3.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Estimator configuration (default: the paper's values).
+    #[arg(long)]
+    estimation: Option<PathBuf>,
+    /// Gait configuration (default: the paper's values).
+    #[arg(long)]
+    gait: Option<PathBuf>,
+    /// Drive backend.
+    #[arg(long, value_enum, default_value = "sim")]
+    backend: BackendKind,
+    /// Simulation scenario: flat, brick-10cm, bricks-20cm, or a TOML file.
+    #[arg(long, default_value = "flat")]
+    scenario: String,
+    /// Network interface for `--backend ethercat`.
+    #[arg(long)]
+    interface: Option<String>,
+    /// Directory for the MCAP log.
+    #[arg(long, default_value = "runs")]
+    log_dir: PathBuf,
+    /// Log file name inside the log directory.
+    #[arg(long)]
+    log_name: Option<String>,
+    /// Unix socket (default /run/octopus/octopusd.sock, or a temp dir without /run access).
+    #[arg(long)]
+    socket: Option<PathBuf>,
+    /// Also listen on TCP (loopback only), e.g. 127.0.0.1:7878.
+    #[arg(long)]
+    tcp: Option<SocketAddr>,
+    /// SCHED_FIFO priority of the control thread (1-99; 0 = normal priority).
+    #[arg(long, default_value_t = 80)]
+    rt_priority: u8,
+    /// Pin the control thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Do not lock memory (mlockall).
+    #[arg(long)]
+    no_mlock: bool,
+    /// Simulation only: run as fast as possible instead of at 1 kHz wall time.
+    #[arg(long)]
+    fast: bool,
+}
+
+impl RunArgs {
+    fn options(&self) -> Result<DaemonOptions> {
+        let backend = match self.backend {
+            BackendKind::Sim => BackendChoice::Sim {
+                scenario: self.scenario.clone(),
+            },
+            BackendKind::Ethercat => BackendChoice::Ethercat {
+                interface: self.interface.clone().ok_or_else(|| {
+                    anyhow::anyhow!("--backend ethercat needs --interface NAME (e.g. enp2s0)")
+                })?,
+            },
+        };
+        Ok(DaemonOptions {
+            config: self.config.clone(),
+            estimation: self.estimation.clone(),
+            gait: self.gait.clone(),
+            backend,
+            log_dir: self.log_dir.clone(),
+            log_name: self.log_name.clone(),
+            socket: self
+                .socket
+                .clone()
+                .unwrap_or_else(octopusd::server::default_socket),
+            tcp: self.tcp,
+            rt: RtConfig {
+                fifo_priority: (self.rt_priority > 0).then_some(self.rt_priority),
+                cpu: self.cpu,
+                lock_memory: !self.no_mlock,
+                ..RtConfig::default()
+            },
+            fast: self.fast,
+            shutdown_timeout_s: 120.0,
+        })
+    }
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Demo(args)) => octopusd::demo::run(&args),
+        Some(Command::Run(args)) => run(&args),
+        None => run(&cli.run),
+    }
+}
+
+fn run(args: &RunArgs) -> Result<()> {
+    let opts = args.options()?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone())?;
+    }
+    let end = octopusd::daemon::run(&opts, stop)?;
+    eprintln!(
+        "octopusd: stopped after {} cycles; drives {}; log {} ({} cycles written, {} dropped)",
+        end.cycles,
+        if end.safe {
+            "in the safe state"
+        } else {
+            "NOT confirmed safe (shutdown timed out)"
+        },
+        end.log.path.display(),
+        end.log.cycles,
+        end.log.dropped
+    );
+    if !end.safe {
+        anyhow::bail!("shutdown did not reach the safe state in time");
+    }
+    Ok(())
 }

@@ -1,0 +1,61 @@
+//! The drive backends the daemon can run on.
+
+use octopus_bus::{AXIS_COUNT, BusError, BusFeedback, DriveBus, DriveCommand};
+use octopus_sim::SimRobot;
+use octopus_telemetry::TruthRecord;
+
+/// A backend: the simulated robot (default) or a real bus.
+pub enum Backend {
+    /// The built-in simulated Octopus III.
+    Sim(Box<SimRobot>),
+    /// Any other bus (EtherCAT), without ground truth.
+    Bus(Box<dyn DriveBus + Send>),
+}
+
+impl Backend {
+    /// One exchange.
+    pub fn exchange(
+        &mut self,
+        commands: &[DriveCommand; AXIS_COUNT],
+        feedback: &mut BusFeedback,
+    ) -> Result<(), BusError> {
+        match self {
+            Backend::Sim(s) => s.exchange(commands, feedback),
+            Backend::Bus(b) => b.exchange(commands, feedback),
+        }
+    }
+
+    /// Control period (s).
+    pub fn cycle_period_s(&self) -> f64 {
+        match self {
+            Backend::Sim(s) => s.cycle_period_s(),
+            Backend::Bus(b) => b.cycle_period_s(),
+        }
+    }
+
+    /// Ground truth of the last cycle, when simulated (no allocation).
+    pub fn truth(&self) -> Option<TruthRecord> {
+        let Backend::Sim(s) = self else {
+            return None;
+        };
+        let t = s.ground_truth();
+        let mut r = TruthRecord::default();
+        for (i, f) in t.feet.iter().enumerate() {
+            r.foot_force_n[i] = f.total_force_body_n.into();
+            r.contact[i] = if f.on_box_side {
+                3
+            } else if f.on_box_top {
+                2
+            } else if f.on_ground {
+                1
+            } else {
+                0
+            };
+            r.foot_position_world_m[i] = f.position_world_m.into();
+        }
+        r.body_position_m = t.body_pose.position_m.into();
+        let (roll, pitch, yaw) = t.body_pose.rotation.euler_angles();
+        r.body_rpy_rad = [roll, pitch, yaw];
+        Some(r)
+    }
+}

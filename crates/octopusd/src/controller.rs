@@ -1,0 +1,724 @@
+//! One control cycle, as the paper's real-time program runs it: read the 18
+//! drives → forward kinematics → force estimate and contact detection →
+//! adaptive gait → inverse kinematics → limits → 18 targets.
+//!
+//! Runs on the real-time thread: after [`Controller::new`] nothing here
+//! allocates, locks, logs or blocks. Commands arrive and answers leave
+//! through preallocated rings; the record of every cycle is filled in place.
+
+use octopus_bus::cia402::{Cia402State, ControlWord, Enabler};
+use octopus_bus::{AXIS_COUNT, BusError, BusFeedback, DriveCommand, OperationMode};
+use octopus_estimation::{ContactEstimation, ContactEventKind, EstimationConfig, EstimatorInput};
+use octopus_gait::{
+    ContactFlags, Gait, GaitCommand, GaitConfig, GaitError, GaitEvent, GaitInputs, GaitState,
+    LegEvent, LegInput, LegPhase,
+};
+use octopus_kinematics::{BodyKinematics, FkSeed, LEG_COUNT, Vec3};
+use octopus_robot::RobotDescription;
+use octopus_telemetry::{CycleRecord, EventRecord};
+
+use crate::link::{ControlCommand, Refusal, Snapshot};
+
+/// Margin kept inside every stroke end by the limit stage (m).
+pub const STROKE_MARGIN_M: f64 = 0.001;
+/// Cycles the drives get to reach operation enabled.
+pub const ENABLE_TIMEOUT_CYCLES: u64 = 2000;
+/// Consecutive failed bus cycles tolerated before the bus counts as faulted.
+pub const BUS_FAULT_BUDGET: u32 = 10;
+
+/// Power/safety mode of the daemon; the gait runs only in `Enabled`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Drives disabled (brakes hold).
+    Disabled,
+    /// Walking the drives through CiA 402 to operation enabled.
+    Enabling {
+        /// Cycle the sequence started.
+        since: u64,
+    },
+    /// Drives enabled; the gait owns the targets.
+    Enabled,
+    /// Taking the drives down to switch-on disabled.
+    Disabling,
+    /// A fault stopped the robot; every leg holds what it can.
+    Fault,
+    /// Operator e-stop: every drive in quick stop.
+    EStop,
+}
+
+impl Mode {
+    /// Numeric code for the log.
+    pub fn code(self) -> u8 {
+        match self {
+            Mode::Disabled => 0,
+            Mode::Enabling { .. } => 1,
+            Mode::Enabled => 2,
+            Mode::Disabling => 3,
+            Mode::Fault => 4,
+            Mode::EStop => 5,
+        }
+    }
+}
+
+/// Why the controller faulted (static text: no allocation on the loop).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Fault {
+    /// Numeric code for the log.
+    pub code: u16,
+    /// What happened.
+    pub cause: &'static str,
+    /// Axis index 0–17 or leg index 0–5 it concerns, if any.
+    pub location: Option<u8>,
+}
+
+/// Gait phase code for the log (see `docs/telemetry.md`).
+pub fn phase_code(p: LegPhase) -> u8 {
+    match p {
+        LegPhase::Stance => 0,
+        LegPhase::Lift => 1,
+        LegPhase::Forward => 2,
+        LegPhase::Down => 3,
+        LegPhase::BackOff => 4,
+        LegPhase::WaitRaise => 5,
+        LegPhase::Held => 6,
+    }
+}
+
+fn phase_name(p: LegPhase) -> &'static str {
+    match p {
+        LegPhase::Stance => "stance",
+        LegPhase::Lift => "lift",
+        LegPhase::Forward => "forward",
+        LegPhase::Down => "down",
+        LegPhase::BackOff => "back-off",
+        LegPhase::WaitRaise => "wait-raise",
+        LegPhase::Held => "held",
+    }
+}
+
+fn gait_state_name(s: GaitState) -> &'static str {
+    match s {
+        GaitState::Home => "home",
+        GaitState::StandingUp => "standing-up",
+        GaitState::Standing => "standing",
+        GaitState::Walking => "walking",
+        GaitState::Turning => "turning",
+        GaitState::SittingDown => "sitting-down",
+        GaitState::Halted => "halted",
+    }
+}
+
+/// The per-cycle brain of the daemon.
+pub struct Controller {
+    body: BodyKinematics,
+    strokes: [(f64, f64); AXIS_COUNT],
+    max_step_m: f64,
+    dt_s: f64,
+    estimation: ContactEstimation,
+    est_input: EstimatorInput,
+    gait: Gait,
+    seeds: Option<[FkSeed; LEG_COUNT]>,
+    enablers: [Enabler; AXIS_COUNT],
+    mode: Mode,
+    fault: Option<Fault>,
+    cycle: u64,
+    /// Targets sent last cycle (m).
+    targets_m: [f64; AXIS_COUNT],
+    /// Whether `targets_m` holds a valid last target.
+    have_targets: bool,
+    feet_m: [Vec3; LEG_COUNT],
+    feet_target_m: [Vec3; LEG_COUNT],
+    phases: [LegPhase; LEG_COUNT],
+    gait_state: GaitState,
+    steps_done: u32,
+    motion: Option<&'static str>,
+    bus_failures: u32,
+    force_y_n: [f64; LEG_COUNT],
+    /// Pending gait command to give once enabled (e.g. "stop" on shutdown).
+    deferred_stop: bool,
+}
+
+/// Why the controller could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    /// The estimator configuration is invalid.
+    #[error("estimator: {0}")]
+    Estimation(#[from] octopus_estimation::ConfigError),
+    /// The gait configuration is invalid.
+    #[error("gait: {0}")]
+    Gait(#[from] GaitError),
+}
+
+impl Controller {
+    /// Builds every stage; the only allocations of the controller's life.
+    pub fn new(
+        robot: &RobotDescription,
+        estimation: &EstimationConfig,
+        gait: GaitConfig,
+        dt_s: f64,
+    ) -> Result<Self, ControllerError> {
+        let mut strokes = [(0.0, 0.0); AXIS_COUNT];
+        for (i, leg) in robot.legs.iter().enumerate() {
+            for (a, s) in leg.geometry.strokes().iter().enumerate() {
+                strokes[i * 3 + a] = (s.min_m + STROKE_MARGIN_M, s.max_m - STROKE_MARGIN_M);
+            }
+        }
+        Ok(Controller {
+            body: robot.body_kinematics(),
+            strokes,
+            max_step_m: robot.drive.max_speed_m_s * dt_s,
+            dt_s,
+            estimation: ContactEstimation::new(robot, estimation)?,
+            est_input: EstimatorInput::default(),
+            gait: Gait::new(robot, gait)?,
+            seeds: None,
+            enablers: [Enabler::new(); AXIS_COUNT],
+            mode: Mode::Disabled,
+            fault: None,
+            cycle: 0,
+            targets_m: [0.0; AXIS_COUNT],
+            have_targets: false,
+            feet_m: [Vec3::zeros(); LEG_COUNT],
+            feet_target_m: [Vec3::zeros(); LEG_COUNT],
+            phases: [LegPhase::Held; LEG_COUNT],
+            gait_state: GaitState::Home,
+            steps_done: 0,
+            motion: None,
+            bus_failures: 0,
+            force_y_n: [0.0; LEG_COUNT],
+            deferred_stop: false,
+        })
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// The active fault.
+    pub fn fault(&self) -> Option<Fault> {
+        self.fault
+    }
+
+    /// The gait's state.
+    pub fn gait_state(&self) -> GaitState {
+        self.gait_state
+    }
+
+    /// Whether the robot is at rest (no motion in progress).
+    pub fn at_rest(&self) -> bool {
+        matches!(
+            self.gait_state,
+            GaitState::Home | GaitState::Standing | GaitState::Halted
+        )
+    }
+
+    fn mode_name(&self) -> &'static str {
+        match self.mode {
+            Mode::Disabled => "disabled",
+            Mode::Enabling { .. } => "enabling",
+            Mode::Enabled => gait_state_name(self.gait_state),
+            Mode::Disabling => "disabling",
+            Mode::Fault => "fault",
+            Mode::EStop => "estop",
+        }
+    }
+
+    fn refuse(&self, reason: &'static str) -> Result<(), Refusal> {
+        Err(Refusal {
+            mode: self.mode_name(),
+            reason,
+        })
+    }
+
+    fn gait_command(&mut self, cmd: GaitCommand, name: &'static str) -> Result<(), Refusal> {
+        if self.mode != Mode::Enabled {
+            return self.refuse("the drives are not enabled (send enable first)");
+        }
+        match self.gait.command(cmd) {
+            Ok(()) => {
+                self.motion = Some(name);
+                Ok(())
+            }
+            Err(e) => self.refuse(gait_refusal(&e)),
+        }
+    }
+
+    /// Applies an operator command (state checks only: ranges were checked by the server).
+    pub fn handle(&mut self, cmd: ControlCommand) -> Result<(), Refusal> {
+        match cmd {
+            ControlCommand::Enable => match self.mode {
+                Mode::Disabled => {
+                    self.mode = Mode::Enabling { since: self.cycle };
+                    self.enablers = [Enabler::new(); AXIS_COUNT];
+                    Ok(())
+                }
+                Mode::Enabled | Mode::Enabling { .. } => Ok(()),
+                _ => self.refuse("clear the fault first (reset-fault)"),
+            },
+            ControlCommand::Disable => match self.mode {
+                Mode::Enabled if self.at_rest() => {
+                    self.mode = Mode::Disabling;
+                    Ok(())
+                }
+                Mode::Enabled => self.refuse("the robot is moving; stop it first"),
+                Mode::Disabled | Mode::Disabling => Ok(()),
+                Mode::Enabling { .. } | Mode::Fault | Mode::EStop => {
+                    self.mode = Mode::Disabling;
+                    Ok(())
+                }
+            },
+            ControlCommand::Home | ControlCommand::Sit => {
+                self.gait_command(GaitCommand::SitDown, "sit")
+            }
+            ControlCommand::Stand => self.gait_command(GaitCommand::StandUp, "stand"),
+            ControlCommand::Walk {
+                steps,
+                stride_m,
+                heading_rad,
+            } => {
+                let step_m = stride_m.unwrap_or(self.gait.config().default_step_m);
+                self.gait_command(
+                    GaitCommand::Walk {
+                        steps,
+                        step_m,
+                        heading_rad,
+                    },
+                    "walk",
+                )
+            }
+            ControlCommand::Turn { angle_rad } => {
+                self.gait_command(GaitCommand::Turn { angle_rad }, "turn")
+            }
+            ControlCommand::Stop | ControlCommand::LinkLost => match self.mode {
+                Mode::Enabled => match self.gait_state {
+                    GaitState::Walking | GaitState::Turning => {
+                        self.gait_command(GaitCommand::Stop, "stop")
+                    }
+                    _ => Ok(()),
+                },
+                _ => Ok(()),
+            },
+            ControlCommand::Estop => {
+                self.mode = Mode::EStop;
+                self.fault = Some(Fault {
+                    code: 1,
+                    cause: "emergency stop by the operator",
+                    location: None,
+                });
+                Ok(())
+            }
+            ControlCommand::ResetFault => match self.mode {
+                Mode::Fault | Mode::EStop => {
+                    self.fault = None;
+                    self.enablers = [Enabler::new(); AXIS_COUNT];
+                    self.mode = Mode::Enabling { since: self.cycle };
+                    Ok(())
+                }
+                _ => Ok(()),
+            },
+            ControlCommand::Calibrate => {
+                if self.mode == Mode::Enabled && self.at_rest() {
+                    self.estimation.estimator.start_calibration();
+                    Ok(())
+                } else {
+                    self.refuse("calibrate needs the robot enabled and at rest")
+                }
+            }
+        }
+    }
+
+    /// Asks for a safe shutdown: finish the motion, then disable.
+    pub fn request_shutdown(&mut self) {
+        self.deferred_stop = true;
+    }
+
+    /// Whether a requested shutdown has reached its safe state.
+    pub fn shutdown_done(&self) -> bool {
+        self.deferred_stop && self.mode == Mode::Disabled
+    }
+
+    fn raise(&mut self, fault: Fault, rec: &mut CycleRecord) {
+        if self.fault.is_none() {
+            self.fault = Some(fault);
+            rec.push_event(EventRecord {
+                leg: fault.location.map_or(0, |l| l + 1),
+                kind: fault.cause,
+                value: fault.code as f64,
+            });
+        }
+        if self.mode != Mode::EStop {
+            self.mode = Mode::Fault;
+        }
+    }
+
+    /// Runs one cycle: `feedback` just read (or the bus error), `out` the
+    /// commands to send next, `rec` the cycle's record (filled here).
+    pub fn cycle(
+        &mut self,
+        feedback: &BusFeedback,
+        bus: Result<(), &BusError>,
+        out: &mut [DriveCommand; AXIS_COUNT],
+        rec: &mut CycleRecord,
+    ) {
+        rec.cycle = self.cycle;
+        rec.time_s = self.cycle as f64 * self.dt_s;
+        match bus {
+            Ok(()) => self.bus_failures = 0,
+            Err(_) => {
+                self.bus_failures += 1;
+                if self.bus_failures > BUS_FAULT_BUDGET {
+                    self.raise(
+                        Fault {
+                            code: 20,
+                            cause: "bus_fault",
+                            location: None,
+                        },
+                        rec,
+                    );
+                }
+            }
+        }
+        // 1. Feedback and drive faults.
+        let mut lengths = [Vec3::zeros(); LEG_COUNT];
+        for (ax, fb) in feedback.axes.iter().enumerate() {
+            lengths[ax / 3][ax % 3] = fb.position_m;
+            rec.position_m[ax] = fb.position_m;
+            rec.velocity_m_s[ax] = fb.velocity_m_s;
+            rec.current_a[ax] = fb.current_a;
+            rec.status_word[ax] = fb.status_word.0;
+            let st = fb.status_word.state();
+            if matches!(st, Cia402State::Fault | Cia402State::FaultReactionActive)
+                && matches!(self.mode, Mode::Enabled)
+            {
+                self.raise(
+                    Fault {
+                        code: 10,
+                        cause: "drive_fault",
+                        location: Some(ax as u8),
+                    },
+                    rec,
+                );
+            }
+        }
+        // 2. Forward kinematics of the measured lengths.
+        let fk_ok = match self.body.forward(&lengths, self.seeds.as_ref()) {
+            Ok((sols, feet)) => {
+                self.seeds = Some(sols.map(|s| s.seed));
+                self.feet_m = feet;
+                true
+            }
+            Err(e) => {
+                let leg = match e {
+                    octopus_kinematics::BodyKinematicsError::Forward { leg, .. } => leg as u8 - 1,
+                    _ => 0,
+                };
+                if self.mode == Mode::Enabled {
+                    self.raise(
+                        Fault {
+                            code: 30,
+                            cause: "forward_kinematics_failed",
+                            location: Some(leg),
+                        },
+                        rec,
+                    );
+                }
+                false
+            }
+        };
+        // 3. Force estimate and contact detection.
+        self.est_input.fill_from_bus(feedback);
+        let mut flags = [ContactFlags::default(); LEG_COUNT];
+        if let Ok((est, events)) = self.estimation.update(&self.est_input) {
+            for (i, l) in est.legs.iter().enumerate() {
+                rec.foot_force_n[i] = l.force_body_n.into();
+                self.force_y_n[i] = l.force_body_n.y;
+            }
+            for ev in events.iter() {
+                rec.push_event(EventRecord {
+                    leg: ev.leg as u8 + 1,
+                    kind: match ev.kind {
+                        ContactEventKind::Touchdown => "touchdown",
+                        ContactEventKind::LiftOff => "lift_off",
+                        ContactEventKind::Obstacle => "obstacle",
+                        ContactEventKind::ObstacleCleared => "obstacle_cleared",
+                    },
+                    value: 0.0,
+                });
+            }
+        }
+        for (i, f) in flags.iter_mut().enumerate() {
+            let s = self.estimation.detector.state(i);
+            f.ground = s.touchdown;
+            f.obstacle = s.obstacle;
+            rec.contact[i] = s.touchdown as u8 | (s.obstacle as u8) << 1;
+        }
+        // 4. Mode logic and targets.
+        if !self.have_targets {
+            for ax in 0..AXIS_COUNT {
+                self.targets_m[ax] = feedback.axes[ax].position_m;
+            }
+            self.have_targets = true;
+        }
+        let mut control = ControlWord::DISABLE_VOLTAGE;
+        let mut per_axis_cw: Option<[ControlWord; AXIS_COUNT]> = None;
+        let mut desired = self.targets_m;
+        match self.mode {
+            Mode::Disabled => {
+                // Follow the measured lengths so enabling starts without a jump.
+                desired = measured(feedback);
+                self.targets_m = desired;
+            }
+            Mode::Enabling { since } => {
+                let mut cws = [ControlWord::DISABLE_VOLTAGE; AXIS_COUNT];
+                let mut all = true;
+                for ax in 0..AXIS_COUNT {
+                    let s = self.enablers[ax].step(feedback.axes[ax].status_word);
+                    cws[ax] = s.control_word;
+                    all &= s.enabled;
+                    if !s.enabled {
+                        // Hold where the drive is while it powers up.
+                        desired[ax] = feedback.axes[ax].position_m;
+                    }
+                }
+                per_axis_cw = Some(cws);
+                if all {
+                    self.mode = Mode::Enabled;
+                    self.gait_state = self.gait.state();
+                    rec.push_event(EventRecord {
+                        leg: 0,
+                        kind: "enabled",
+                        value: 0.0,
+                    });
+                } else if self.cycle - since > ENABLE_TIMEOUT_CYCLES {
+                    let stuck = (0..AXIS_COUNT)
+                        .find(|&ax| {
+                            feedback.axes[ax].status_word.state() != Cia402State::OperationEnabled
+                        })
+                        .unwrap_or(0);
+                    self.mode = Mode::Fault;
+                    self.fault = Some(Fault {
+                        code: 11,
+                        cause: "enable_timeout",
+                        location: Some(stuck as u8),
+                    });
+                    rec.push_event(EventRecord {
+                        leg: (stuck / 3) as u8 + 1,
+                        kind: "enable_timeout",
+                        value: stuck as f64,
+                    });
+                }
+            }
+            Mode::Enabled => {
+                control = ControlWord::ENABLE_OPERATION;
+                if self.deferred_stop {
+                    match self.gait_state {
+                        GaitState::Walking | GaitState::Turning => {
+                            let _ = self.gait.command(GaitCommand::Stop);
+                        }
+                        _ => {
+                            if self.at_rest() {
+                                self.mode = Mode::Disabling;
+                            }
+                        }
+                    }
+                }
+                if fk_ok {
+                    let inputs = GaitInputs {
+                        dt_s: self.dt_s,
+                        legs: std::array::from_fn(|i| LegInput {
+                            foot_m: self.feet_m[i],
+                            ground_contact: flags[i].ground,
+                            obstacle_contact: flags[i].obstacle,
+                        }),
+                    };
+                    let g = self.gait.step(&inputs);
+                    self.gait_state = g.state;
+                    self.steps_done = g.steps_done;
+                    for (i, l) in g.legs.iter().enumerate() {
+                        // The obstacle pushes a swinging foot back against its
+                        // horizontal motion: aim the detector at that direction.
+                        let mut v = l.target_m - self.feet_target_m[i];
+                        v.y = 0.0;
+                        if l.phase == LegPhase::Forward && v.norm() > 1e-7 {
+                            let _ = self.estimation.detector.set_obstacle_direction(i, -v);
+                        }
+                        self.feet_target_m[i] = l.target_m;
+                        self.phases[i] = l.phase;
+                        if let Some(ev) = l.event {
+                            rec.push_event(leg_event(i, &ev));
+                        }
+                    }
+                    if let Some(ev) = g.event {
+                        rec.push_event(gait_event(&ev));
+                        if matches!(ev, GaitEvent::CommandDone | GaitEvent::Aborted(_)) {
+                            self.motion = None;
+                        }
+                    }
+                    match self.body.inverse(&self.feet_target_m) {
+                        Ok(sols) => {
+                            for (i, s) in sols.iter().enumerate() {
+                                for a in 0..3 {
+                                    desired[i * 3 + a] = s.lengths_m[a];
+                                }
+                            }
+                        }
+                        Err(e) => {
+                            let leg = match e {
+                                octopus_kinematics::BodyKinematicsError::Inverse {
+                                    leg, ..
+                                } => leg as u8 - 1,
+                                _ => 0,
+                            };
+                            self.raise(
+                                Fault {
+                                    code: 31,
+                                    cause: "inverse_kinematics_failed",
+                                    location: Some(leg),
+                                },
+                                rec,
+                            );
+                        }
+                    }
+                }
+            }
+            Mode::Disabling => {
+                control = ControlWord::DISABLE_VOLTAGE;
+                let all_off = feedback
+                    .axes
+                    .iter()
+                    .all(|a| !a.status_word.state().power_stage_on());
+                if all_off {
+                    self.mode = Mode::Disabled;
+                    self.motion = None;
+                    rec.push_event(EventRecord {
+                        leg: 0,
+                        kind: "disabled",
+                        value: 0.0,
+                    });
+                }
+            }
+            Mode::Fault => {
+                // Drives that still run hold their last target; a faulted
+                // drive is in its own fault reaction (brake or free-wheel).
+                control = ControlWord::ENABLE_OPERATION;
+                per_axis_cw = Some(feedback.axes.map(|a| {
+                    if a.status_word.state().power_stage_on() {
+                        ControlWord::ENABLE_OPERATION
+                    } else {
+                        ControlWord::DISABLE_VOLTAGE
+                    }
+                }));
+                if self.deferred_stop {
+                    self.mode = Mode::Disabling;
+                }
+            }
+            Mode::EStop => {
+                control = ControlWord::QUICK_STOP;
+                desired = measured(feedback);
+                if self.deferred_stop {
+                    self.mode = Mode::Disabling;
+                }
+            }
+        }
+        // 5. Limits: never outside the stroke margin, never faster than the drive.
+        for ax in 0..AXIS_COUNT {
+            let (lo, hi) = self.strokes[ax];
+            let mut t = desired[ax];
+            if !t.is_finite() {
+                t = self.targets_m[ax];
+            }
+            let prev = self.targets_m[ax];
+            let step = (t - prev).clamp(-self.max_step_m, self.max_step_m);
+            let mut limited = prev + step;
+            if !limited.is_finite() {
+                limited = feedback.axes[ax].position_m;
+            }
+            limited = limited.clamp(lo, hi);
+            self.targets_m[ax] = limited;
+            out[ax] = DriveCommand {
+                target_position_m: limited,
+                control_word: per_axis_cw.map_or(control, |c| c[ax]),
+                mode: OperationMode::CyclicSyncPosition,
+            };
+            rec.target_position_m[ax] = limited;
+        }
+        for i in 0..LEG_COUNT {
+            rec.foot_position_m[i] = self.feet_m[i].into();
+            rec.foot_target_m[i] = self.feet_target_m[i].into();
+            rec.leg_phase[i] = phase_code(self.phases[i]);
+        }
+        rec.mode = self.mode.code();
+        rec.fault = self.fault.map_or(0, |f| f.code);
+        self.cycle += 1;
+    }
+
+    /// The state for operators.
+    pub fn snapshot(&self, body_position_m: Option<[f64; 3]>) -> Snapshot {
+        Snapshot {
+            cycle: self.cycle,
+            time_s: self.cycle as f64 * self.dt_s,
+            mode: self.mode_name(),
+            legs: self.phases.map(phase_name),
+            motion: self.motion,
+            fault: self.fault.map(|f| f.cause),
+            fault_where: self.fault.and_then(|f| f.location),
+            steps_done: self.steps_done,
+            force_y_n: self.force_y_n,
+            body_position_m,
+            finished: false,
+        }
+    }
+}
+
+/// The measured actuator lengths.
+fn measured(feedback: &BusFeedback) -> [f64; AXIS_COUNT] {
+    feedback.axes.map(|a| a.position_m)
+}
+
+fn gait_refusal(e: &GaitError) -> &'static str {
+    match e {
+        GaitError::WrongState { .. } => "the gait cannot do that in its current state",
+        GaitError::NotFinite { .. } => "a parameter is not a finite number",
+        GaitError::ZeroSteps => "walk needs at least one step",
+        GaitError::StepNotPositive { .. } => "the stride must be positive",
+        GaitError::ZeroAngle => "the turn angle must not be zero",
+        GaitError::OutOfWorkspace { .. } => {
+            "the motion would take a foot out of its workspace (try a shorter stride)"
+        }
+        GaitError::Unstable { .. } => "the support polygon would not hold the centre of mass",
+        GaitError::Config(_) => "the gait configuration is invalid",
+    }
+}
+
+fn leg_event(i: usize, ev: &LegEvent) -> EventRecord {
+    let (kind, value) = match ev {
+        LegEvent::LiftOff => ("gait_lift_off", 0.0),
+        LegEvent::Touchdown { foot_m } => ("gait_touchdown", foot_m.y),
+        LegEvent::Blocked { retry, .. } => ("blocked_retry", *retry as f64),
+        LegEvent::RaiseRequested { raise_m } => ("raise_requested", *raise_m),
+        LegEvent::GaveUp(_) => ("obstacle_too_high", 0.0),
+        LegEvent::Halted(_) => ("leg_halted", 0.0),
+    };
+    EventRecord {
+        leg: i as u8 + 1,
+        kind,
+        value,
+    }
+}
+
+fn gait_event(ev: &GaitEvent) -> EventRecord {
+    let (kind, value) = match ev {
+        GaitEvent::SwingStarted { tripod } => ("swing_started", *tripod as f64),
+        GaitEvent::StepDone { steps } => ("step_done", *steps as f64),
+        GaitEvent::BodyRaised { raise_m } => ("body_raised", *raise_m),
+        GaitEvent::CommandDone => ("command_done", 0.0),
+        GaitEvent::Aborted(_) => ("motion_aborted", 0.0),
+        GaitEvent::Halted(_) => ("gait_halted", 0.0),
+    };
+    EventRecord {
+        leg: 0,
+        kind,
+        value,
+    }
+}

@@ -1,0 +1,272 @@
+//! Start-up, wiring and orderly shutdown of the daemon.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use octopus_estimation::EstimationConfig;
+use octopus_gait::GaitConfig;
+use octopus_robot::RobotDescription;
+use octopus_rt::{CycleStats, DmaLatencyGuard, Pacing, RtConfig};
+use octopus_sim::{Scenario, SimRobot};
+
+use crate::backend::Backend;
+use crate::controller::Controller;
+use crate::logging::LogSummary;
+use crate::notify::Notifier;
+use crate::runloop::{LoopParts, spawn};
+use crate::server::{Shared, bind_tcp, bind_unix, serve_tcp, serve_unix};
+use crate::{bridge, logging};
+
+/// Which drives to run on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BackendChoice {
+    /// The built-in simulated robot with a scenario (built-in name or TOML path).
+    Sim {
+        /// Scenario name (`flat`, `brick-10cm`, `bricks-20cm`) or file.
+        scenario: String,
+    },
+    /// EtherCAT on a network interface.
+    Ethercat {
+        /// Interface name.
+        interface: String,
+    },
+}
+
+/// Everything `octopusd run` is told.
+#[derive(Debug, Clone)]
+pub struct DaemonOptions {
+    /// Robot description file (`None`: the built-in real robot).
+    pub config: Option<PathBuf>,
+    /// Estimator configuration file (`None`: the paper's defaults).
+    pub estimation: Option<PathBuf>,
+    /// Gait configuration file (`None`: the paper's defaults).
+    pub gait: Option<PathBuf>,
+    /// Backend.
+    pub backend: BackendChoice,
+    /// Where the MCAP log goes.
+    pub log_dir: PathBuf,
+    /// Log file name (default: `octopus-<UTC time>.mcap`).
+    pub log_name: Option<String>,
+    /// Unix socket path.
+    pub socket: PathBuf,
+    /// Optional TCP address (loopback only).
+    pub tcp: Option<SocketAddr>,
+    /// Real-time thread set-up.
+    pub rt: RtConfig,
+    /// Run the simulation as fast as possible instead of at 1 kHz wall time.
+    pub fast: bool,
+    /// Maximum time for a safe shutdown (finish the step, disable) (s).
+    pub shutdown_timeout_s: f64,
+}
+
+/// What a finished run reports.
+#[derive(Debug)]
+pub struct DaemonEnd {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Whether the drives reached the safe state before exit.
+    pub safe: bool,
+    /// The log.
+    pub log: LogSummary,
+}
+
+fn load_toml<T>(path: &Path, parse: impl FnOnce(&str) -> Result<T>) -> Result<T> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    parse(&text).with_context(|| format!("{}", path.display()))
+}
+
+/// UTC `YYYYMMDD-HHMMSS` for log names (civil-from-days, no time-zone database).
+pub fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs() as i64)
+        .unwrap_or(0);
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + if m <= 2 { 1 } else { 0 };
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// Runs the daemon until SIGINT/SIGTERM (or `stop` is set), then shuts down
+/// safely. Prints start-up information and warnings to stderr.
+pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
+    let robot = match &opts.config {
+        Some(p) => RobotDescription::load(p)?,
+        None => RobotDescription::octopus3(),
+    };
+    let est_cfg = match &opts.estimation {
+        Some(p) => load_toml(p, |t| Ok(EstimationConfig::from_toml_str(t, p)?))?,
+        None => EstimationConfig::default(),
+    };
+    let gait_cfg = match &opts.gait {
+        Some(p) => load_toml(p, |t| Ok(GaitConfig::from_toml_str(t)?))?,
+        None => GaitConfig::default(),
+    };
+    let mut metadata = BTreeMap::new();
+    metadata.insert("robot".to_string(), robot.name.clone());
+    metadata.insert(
+        "robot_source".to_string(),
+        robot.source.display().to_string(),
+    );
+    metadata.insert("started_utc".to_string(), utc_stamp());
+    let (backend, pacing) = match &opts.backend {
+        BackendChoice::Sim { scenario } => {
+            let sc = if Path::new(scenario).exists() || scenario.ends_with(".toml") {
+                Scenario::load(Path::new(scenario))?
+            } else {
+                Scenario::builtin(scenario)?
+            };
+            metadata.insert("backend".to_string(), "sim".to_string());
+            metadata.insert("scenario".to_string(), sc.name.clone());
+            let sim = SimRobot::new(&robot, &sc)?;
+            let pacing = if opts.fast {
+                Pacing::AsFastAsPossible
+            } else {
+                Pacing::RealTime
+            };
+            (Backend::Sim(Box::new(sim)), pacing)
+        }
+        BackendChoice::Ethercat { interface } => {
+            bail!(
+                "--backend ethercat --interface {interface}: the EtherCAT backend is not part of this build yet"
+            );
+        }
+    };
+    let dt = backend.cycle_period_s();
+    let controller = Controller::new(&robot, &est_cfg, gait_cfg, dt)?;
+
+    std::fs::create_dir_all(&opts.log_dir)
+        .with_context(|| format!("cannot create log directory {}", opts.log_dir.display()))?;
+    let log_path = opts.log_dir.join(
+        opts.log_name
+            .clone()
+            .unwrap_or_else(|| format!("octopus-{}.mcap", utc_stamp())),
+    );
+    let (producer, consumer) = octopus_telemetry::channel(16_384);
+    let dropped = consumer.dropped_counter();
+    let writer = logging::spawn(log_path.clone(), metadata, consumer)?;
+
+    let unix = bind_unix(&opts.socket)?;
+    let tcp = opts.tcp.map(bind_tcp).transpose()?;
+    let (ports, side) = bridge::rings();
+    let (cmd_tx, cmd_rx) = mpsc::channel();
+    let stats = Arc::new(CycleStats::default());
+    let shared = Arc::new(Shared {
+        latest: Mutex::new(crate::link::Snapshot::default()),
+        stats: stats.clone(),
+        dropped: dropped.clone(),
+        commands: Mutex::new(cmd_tx),
+        stopping: AtomicBool::new(false),
+    });
+    let dma = DmaLatencyGuard::acquire();
+    if let Err(e) = &dma {
+        eprintln!("octopusd: warning: cannot hold /dev/cpu_dma_latency at 0: {e}");
+    }
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let loop_handle = spawn(
+        LoopParts {
+            controller,
+            backend,
+            side,
+            telemetry: producer,
+            stats: stats.clone(),
+            stop: stop.clone(),
+            pacing,
+            rt: opts.rt.clone(),
+            shutdown_budget_cycles: (opts.shutdown_timeout_s / dt) as u64,
+        },
+        ready_tx,
+    )?;
+    if let Ok(report) = ready_rx.recv_timeout(Duration::from_secs(5)) {
+        for w in &report.warnings {
+            eprintln!("octopusd: warning: {w}");
+        }
+    }
+    {
+        let s = shared.clone();
+        std::thread::Builder::new()
+            .name("octopus-unix".into())
+            .spawn(move || serve_unix(unix, s))?;
+    }
+    if let Some(l) = tcp {
+        let s = shared.clone();
+        std::thread::Builder::new()
+            .name("octopus-tcp".into())
+            .spawn(move || serve_tcp(l, s))?;
+    }
+    let bridge_handle = {
+        let s = shared.clone();
+        std::thread::Builder::new()
+            .name("octopus-bridge".into())
+            .spawn(move || bridge::run(ports, cmd_rx, s))?
+    };
+    let notifier = Notifier::from_env();
+    notifier.notify("READY=1");
+    eprintln!(
+        "octopusd: running; socket {}, log {}",
+        opts.socket.display(),
+        log_path.display()
+    );
+    // Watchdog: pet systemd only while the loop keeps cycling.
+    let interval = Notifier::watchdog_interval().map(|d| d / 2);
+    let mut last_cycles = 0;
+    while !loop_handle.is_finished() {
+        std::thread::sleep(
+            interval
+                .unwrap_or(Duration::from_millis(100))
+                .min(Duration::from_millis(100)),
+        );
+        let c = stats.snapshot().cycles;
+        if interval.is_some() && c > last_cycles {
+            notifier.notify("WATCHDOG=1");
+        }
+        last_cycles = c;
+    }
+    notifier.notify("STOPPING=1");
+    let end = loop_handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("the control loop panicked"))?;
+    shared.stopping.store(true, Ordering::Relaxed);
+    let _ = bridge_handle.join();
+    let log = writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the log writer panicked"))??;
+    let _ = std::fs::remove_file(&opts.socket);
+    drop(dma);
+    Ok(DaemonEnd {
+        cycles: end.cycles,
+        safe: end.safe,
+        log,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamp_is_well_formed() {
+        let s = utc_stamp();
+        assert_eq!(s.len(), 15, "{s}");
+        assert!(s.starts_with("20"), "{s}");
+        assert_eq!(&s[8..9], "-");
+    }
+}

@@ -1,0 +1,251 @@
+//! The main job: the paper's obstacle-stepping experiment on the simulated
+//! robot, driven exactly as an operator would drive it. It starts the daemon
+//! binary (`octopusd run`), talks to it over its Unix socket with the client
+//! library, shows progress, stops it with SIGTERM and summarises the log.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use octopus_client::{Client, Reply, Request};
+
+/// Options of `octopusd demo`.
+#[derive(Debug, Clone, Args)]
+pub struct DemoArgs {
+    /// Scenario (the paper's setup by default).
+    #[arg(long, default_value = "bricks-20cm")]
+    pub scenario: String,
+    /// Directory for the log and the report.
+    #[arg(long, default_value = "runs")]
+    pub log_dir: PathBuf,
+    /// Tripod steps to walk.
+    #[arg(long, default_value_t = 12)]
+    pub steps: u32,
+    /// Stride per step (m); default from the gait configuration.
+    #[arg(long)]
+    pub stride: Option<f64>,
+    /// Run the simulation at 1 kHz wall time instead of as fast as possible.
+    #[arg(long)]
+    pub real_time: bool,
+    /// Give up if the walk has not finished after this much robot time (s).
+    #[arg(long, default_value_t = 600.0)]
+    pub timeout_s: f64,
+}
+
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn start_daemon(args: &DemoArgs, log_name: &str) -> Result<Daemon> {
+    let exe = std::env::current_exe().context("cannot find the octopusd binary")?;
+    let socket = std::env::temp_dir()
+        .join(format!("octopus-demo-{}", std::process::id()))
+        .join("octopusd.sock");
+    let mut cmd = Command::new(exe);
+    cmd.args(["run", "--backend", "sim", "--scenario", &args.scenario])
+        .arg("--log-dir")
+        .arg(&args.log_dir)
+        .args(["--log-name", log_name])
+        .arg("--socket")
+        .arg(&socket)
+        .stdin(Stdio::null());
+    if !args.real_time {
+        cmd.arg("--fast");
+    }
+    let child = cmd.spawn().context("cannot start octopusd")?;
+    let mut d = Daemon { child, socket };
+    let t0 = Instant::now();
+    while Client::connect(&d.socket).is_err() {
+        if let Some(status) = d.child.try_wait()? {
+            bail!("octopusd exited during start-up ({status})");
+        }
+        if t0.elapsed() > Duration::from_secs(30) {
+            bail!("octopusd did not open {} within 30 s", d.socket.display());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(d)
+}
+
+fn call(client: &mut Client, req: Request) -> Result<Reply> {
+    let name = req.name();
+    let r = client.call(&req)?;
+    if !r.ok {
+        let e = r.error.map(|e| e.message).unwrap_or_default();
+        bail!("{name} refused: {e}");
+    }
+    Ok(r)
+}
+
+fn status(client: &mut Client) -> Result<serde_json::Value> {
+    Ok(call(client, Request::Status)?.data.unwrap_or_default())
+}
+
+/// Polls `status` until `done` says so, printing a progress line now and then.
+fn wait_for(
+    client: &mut Client,
+    what: &str,
+    timeout_s: f64,
+    mut done: impl FnMut(&serde_json::Value) -> bool,
+) -> Result<serde_json::Value> {
+    let mut last_print = Instant::now() - Duration::from_secs(10);
+    let start_t = status(client)?["time_s"].as_f64().unwrap_or(0.0);
+    loop {
+        let s = status(client)?;
+        if let Some(f) = s["fault"].as_str() {
+            bail!("{what}: the robot faulted: {f}");
+        }
+        if done(&s) {
+            return Ok(s);
+        }
+        let t = s["time_s"].as_f64().unwrap_or(0.0);
+        if t - start_t > timeout_s {
+            bail!(
+                "{what}: not done after {timeout_s} s of robot time (mode {})",
+                s["mode"]
+            );
+        }
+        if last_print.elapsed() > Duration::from_millis(1000) {
+            last_print = Instant::now();
+            print_progress(what, &s);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn print_progress(what: &str, s: &serde_json::Value) {
+    let legs: Vec<String> = s["legs"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|l| l.as_str().unwrap_or("?").to_string())
+                .collect()
+        })
+        .unwrap_or_default();
+    let body = s["body_position_m"]
+        .as_array()
+        .map(|p| {
+            format!(
+                "body x {:+.3} y {:.3} z {:+.3} m",
+                p[0].as_f64().unwrap_or(0.0),
+                p[1].as_f64().unwrap_or(0.0),
+                p[2].as_f64().unwrap_or(0.0)
+            )
+        })
+        .unwrap_or_default();
+    println!(
+        "  [{:7.2} s] {what}: {} | steps {} | {body} | legs {}",
+        s["time_s"].as_f64().unwrap_or(0.0),
+        s["mode"].as_str().unwrap_or("?"),
+        s["steps_done"],
+        legs.join(" ")
+    );
+}
+
+fn mode_is(s: &serde_json::Value, m: &str) -> bool {
+    s["mode"].as_str() == Some(m)
+}
+
+/// Runs the main job.
+pub fn run(args: &DemoArgs) -> Result<()> {
+    std::fs::create_dir_all(&args.log_dir)
+        .with_context(|| format!("cannot create {}", args.log_dir.display()))?;
+    let stamp = crate::daemon::utc_stamp();
+    let log_name = format!("demo-{}-{stamp}.mcap", args.scenario);
+    println!(
+        "octopus demo: the paper's obstacle-stepping experiment on the simulated Octopus III ({})",
+        args.scenario
+    );
+    let mut daemon = start_daemon(args, &log_name)?;
+    let mut client = Client::connect(&daemon.socket)?;
+    println!("- enable the 18 drives (CiA 402)");
+    call(&mut client, Request::Enable)?;
+    wait_for(&mut client, "enable", 10.0, |s| {
+        !mode_is(s, "enabling") && !mode_is(s, "disabled")
+    })?;
+    println!("- stand up");
+    call(&mut client, Request::Stand)?;
+    wait_for(&mut client, "stand", 60.0, |s| mode_is(s, "standing"))?;
+    println!(
+        "- walk {} steps forward onto the bricks{}",
+        args.steps,
+        args.stride
+            .map(|s| format!(" (stride {s} m)"))
+            .unwrap_or_default()
+    );
+    call(
+        &mut client,
+        Request::Walk {
+            steps: args.steps,
+            stride_m: args.stride,
+            heading_deg: 0.0,
+        },
+    )?;
+    // Let the walk start before waiting for it to end.
+    wait_for(&mut client, "walk", 5.0, |s| !mode_is(s, "standing"))?;
+    let end = wait_for(&mut client, "walk", args.timeout_s, |s| {
+        mode_is(s, "standing")
+    })?;
+    print_progress("done", &end);
+    println!("- shut the daemon down (SIGTERM): drives to the safe state, log flushed");
+    // SAFETY: sending a signal to our own child process.
+    unsafe { libc::kill(daemon.child.id() as libc::pid_t, libc::SIGTERM) };
+    let st = daemon.child.wait()?;
+    if !st.success() {
+        bail!("octopusd exited with {st}");
+    }
+    let log = args.log_dir.join(&log_name);
+    summarize(&log)?;
+    Ok(())
+}
+
+fn summarize(log: &Path) -> Result<()> {
+    let c = octopus_telemetry::read_log(log)?;
+    let count = |k: &str| c.events.iter().filter(|e| e.kind == k).count();
+    let first = c.cycles.first();
+    let last = c.cycles.last();
+    println!("log: {} ({} cycles)", log.display(), c.cycles.len());
+    if let (Some(f), Some(l)) = (first, last)
+        && l.has_truth
+        && f.has_truth
+    {
+        println!(
+            "  body moved {:.3} m forward, height {:.3} -> {:.3} m",
+            -(l.body_position_m[2] - f.body_position_m[2]),
+            f.body_position_m[1],
+            l.body_position_m[1]
+        );
+        let on_top: Vec<String> = (0..6)
+            .filter(|&i| l.true_contact.get(i) == Some(&2))
+            .map(|i| format!("leg {}", i + 1))
+            .collect();
+        println!(
+            "  feet on a brick top at the end: {}",
+            if on_top.is_empty() {
+                "none".to_string()
+            } else {
+                on_top.join(", ")
+            }
+        );
+    }
+    println!(
+        "  events: {} touchdowns, {} obstacle detections, {} back-off retries, {} steps",
+        count("touchdown"),
+        count("obstacle"),
+        count("blocked_retry"),
+        count("step_done")
+    );
+    Ok(())
+}

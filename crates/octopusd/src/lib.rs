@@ -1,0 +1,19 @@
+//! `octopusd`, the daemon that owns the robot: the 1 kHz control loop
+//! (feedback → kinematics → force estimate → gait → IK → limits → drives),
+//! the operator interface, per-cycle telemetry and the main experiment.
+//!
+//! Threads: the real-time loop ([`runloop`]) talks only through wait-free
+//! rings to the bridge ([`bridge`]), which serves the operator threads
+//! ([`server`]); the log writer ([`logging`]) drains the telemetry ring.
+#![deny(missing_docs)]
+
+pub mod backend;
+pub mod bridge;
+pub mod controller;
+pub mod daemon;
+pub mod demo;
+pub mod link;
+pub mod logging;
+pub mod notify;
+pub mod runloop;
+pub mod server;
