@@ -167,7 +167,9 @@ mod tests {
 
     fn run_cli(args: &[&str]) -> Result<String> {
         let cli = crate::Cli::try_parse_from(args)?;
-        let crate::Command::Kin(k) = cli.command;
+        let crate::Command::Kin(k) = cli.command else {
+            anyhow::bail!("not a kin command");
+        };
         let mut out = Vec::new();
         run(&k, &mut out)?;
         Ok(String::from_utf8(out)?)

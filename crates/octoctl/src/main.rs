@@ -1,9 +1,11 @@
-//! `octoctl`: the operator's command-line client.
-//!
-//! `octoctl kin ik|fk` runs the leg kinematics of the robot description for
-//! calibration and checks, without a daemon.
+//! `octoctl`: the operator's command-line client for `octopusd`, plus
+//! kinematics checks (`octoctl kin`) and log tools that need no daemon.
 
+mod export;
 mod kin;
+mod ops;
+
+use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
@@ -11,6 +13,12 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "octoctl", version, about)]
 struct Cli {
+    /// The daemon's Unix socket (default: $OCTOPUS_SOCKET, /run/octopus/octopusd.sock).
+    #[arg(long, global = true)]
+    socket: Option<PathBuf>,
+    /// Print replies as JSON lines.
+    #[arg(long, global = true)]
+    json: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -19,11 +27,23 @@ struct Cli {
 enum Command {
     /// Leg kinematics from the robot description (no daemon needed).
     Kin(kin::KinArgs),
+    /// Convert an MCAP log to CSV (no daemon needed).
+    Export(export::ExportArgs),
+    #[command(flatten)]
+    Op(ops::Op),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.command {
-        Command::Kin(args) => kin::run(&args, &mut std::io::stdout()),
+    let mut out = std::io::stdout();
+    match &cli.command {
+        Command::Kin(args) => kin::run(args, &mut out),
+        Command::Export(args) => export::run(args, &mut out),
+        Command::Op(op) => ops::run(
+            op,
+            &ops::socket_path(cli.socket.as_deref()),
+            cli.json,
+            &mut out,
+        ),
     }
 }

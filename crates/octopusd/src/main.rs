@@ -119,12 +119,19 @@ impl RunArgs {
     }
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    let result = match cli.command {
         Some(Command::Demo(args)) => octopusd::demo::run(&args),
         Some(Command::Run(args)) => run(&args),
         None => run(&cli.run),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("octopusd: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
     }
 }
 
