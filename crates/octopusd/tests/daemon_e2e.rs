@@ -1,0 +1,259 @@
+//! End to end: the `octopusd` binary on the simulated robot, driven through
+//! its Unix socket with the client library, stopped by SIGTERM; then the log
+//! is checked cycle by cycle.
+
+use std::io::{Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use octopus_client::{Client, ErrorCode, Request};
+
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+    log: PathBuf,
+    dir: PathBuf,
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn start(name: &str, scenario: &str) -> Daemon {
+    let dir = std::env::temp_dir().join(format!("octopusd-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let socket = dir.join("d.sock");
+    let child = Command::new(env!("CARGO_BIN_EXE_octopusd"))
+        .args([
+            "run",
+            "--fast",
+            "--rt-priority",
+            "0",
+            "--no-mlock",
+            "--scenario",
+            scenario,
+        ])
+        .arg("--socket")
+        .arg(&socket)
+        .arg("--log-dir")
+        .arg(&dir)
+        .args(["--log-name", "run.mcap"])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("octopusd starts");
+    let t0 = Instant::now();
+    while UnixStream::connect(&socket).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "octopusd did not open its socket"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Daemon {
+        child,
+        socket,
+        log: dir.join("run.mcap"),
+        dir,
+    }
+}
+
+fn status(c: &mut Client) -> serde_json::Value {
+    let r = c.call(&Request::Status).unwrap();
+    assert!(r.ok);
+    r.data.unwrap()
+}
+
+fn wait_mode(c: &mut Client, mode: &str, max_robot_s: f64) -> serde_json::Value {
+    let t0 = status(c)["time_s"].as_f64().unwrap();
+    loop {
+        let s = status(c);
+        assert!(s["fault"].is_null(), "fault: {s}");
+        if s["mode"] == mode {
+            return s;
+        }
+        assert!(
+            s["time_s"].as_f64().unwrap() - t0 < max_robot_s,
+            "not {mode} after {max_robot_s} s: {s}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn ok(c: &mut Client, r: Request) {
+    let name = r.name();
+    let reply = c.call(&r).unwrap();
+    assert!(reply.ok, "{name}: {reply:?}");
+}
+
+fn sigterm_and_wait(d: &mut Daemon) -> String {
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(d.child.id() as i32, libc::SIGTERM) };
+    let st = d.child.wait().unwrap();
+    let mut err = String::new();
+    d.child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert!(st.success(), "octopusd exit {st}: {err}");
+    err
+}
+
+fn body(s: &serde_json::Value) -> [f64; 3] {
+    let p = s["body_position_m"].as_array().unwrap();
+    [0, 1, 2].map(|i| p[i].as_f64().unwrap())
+}
+
+#[test]
+fn walk_onto_bricks_through_the_socket_and_log_every_cycle() {
+    let mut d = start("walk", "bricks-20cm");
+    let mut c = Client::connect(&d.socket).unwrap();
+    ok(&mut c, Request::Enable);
+    wait_mode(&mut c, "home", 5.0);
+    ok(&mut c, Request::Stand);
+    wait_mode(&mut c, "standing", 60.0);
+    let start_body = body(&status(&mut c));
+    ok(
+        &mut c,
+        Request::Walk {
+            steps: 10,
+            stride_m: None,
+            heading_deg: 0.0,
+        },
+    );
+    // A second client may read the state meanwhile.
+    let mut watcher = Client::connect(&d.socket).unwrap();
+    assert_eq!(status(&mut watcher)["motion"], "walk");
+    let end = wait_mode(&mut c, "standing", 600.0);
+    assert_eq!(end["steps_done"], 10);
+    let end_body = body(&end);
+    assert!(
+        end_body[2] < start_body[2] - 0.5,
+        "walked forward: {start_body:?} -> {end_body:?}"
+    );
+    let err = sigterm_and_wait(&mut d);
+    assert!(err.contains("drives in the safe state"), "{err}");
+
+    let log = octopus_telemetry::read_log(&d.log).unwrap();
+    assert!(log.truncated.is_none());
+    assert!(log.cycles.len() > 10_000);
+    for (i, cy) in log.cycles.iter().enumerate() {
+        assert_eq!(cy.cycle, i as u64, "cycle numbers are contiguous");
+        assert_eq!(cy.dropped, 0);
+    }
+    let count = |k: &str| log.events.iter().filter(|e| e.kind == k).count();
+    assert_eq!(count("step_done"), 10);
+    assert!(
+        count("touchdown") >= 30,
+        "every swing lands: {}",
+        count("touchdown")
+    );
+    assert_eq!(count("enabled"), 1);
+    assert_eq!(count("disabled"), 1, "shutdown disabled the drives");
+    // The right legs met the bricks: obstacles detected and retried.
+    assert!(count("obstacle") >= 1 && count("blocked_retry") >= 1);
+    let last = log.cycles.last().unwrap();
+    assert!(
+        last.status_word.iter().all(|&w| w & 0x4F == 0x40),
+        "all drives switch-on disabled at the end"
+    );
+}
+
+#[test]
+fn hostile_requests_get_errors_and_never_move_the_robot() {
+    let mut d = start("hostile", "flat");
+    let mut c = Client::connect(&d.socket).unwrap();
+    // Wrong state: nothing moves while disabled.
+    for (req, code) in [
+        (Request::Stand, ErrorCode::WrongState),
+        (
+            Request::Walk {
+                steps: 3,
+                stride_m: None,
+                heading_deg: 0.0,
+            },
+            ErrorCode::WrongState,
+        ),
+        (Request::Calibrate, ErrorCode::WrongState),
+    ] {
+        let r = c.call(&req).unwrap();
+        assert!(!r.ok);
+        assert_eq!(r.error.unwrap().code, code);
+    }
+    ok(&mut c, Request::Enable);
+    wait_mode(&mut c, "home", 5.0);
+    ok(&mut c, Request::Stand);
+    wait_mode(&mut c, "standing", 60.0);
+    let before = status(&mut c);
+    let huge = format!("{}\n", "{".repeat(100_000));
+    let lines = [
+        "garbage\n",
+        "[]\n",
+        "{\"cmd\":\"fly\"}\n",
+        "{\"cmd\":\"walk\",\"steps\":3,\"speed\":2}\n",
+        "{\"cmd\":\"walk\",\"steps\":-3}\n",
+        "{\"cmd\":\"walk\",\"steps\":3,\"stride_m\":5}\n",
+        "{\"cmd\":\"turn\",\"angle_deg\":\"left\"}\n",
+        "{\"cmd\":\"status\",\"x\":1}\n",
+        "{\"cmd\":\"sit\",\"now\":true}\n",
+        huge.as_str(),
+        "{\"cmd\":\"stand\"}\n",
+    ];
+    for line in lines {
+        let r = c.send_raw(line).unwrap();
+        assert!(!r.ok, "accepted: {}", &line[..line.len().min(60)]);
+    }
+    // Invalid UTF-8 and a client that hangs up mid-line.
+    {
+        let mut s = UnixStream::connect(&d.socket).unwrap();
+        s.write_all(b"\xff\xfe\n{\"cmd\":\"wa").unwrap();
+    }
+    let after = status(&mut c);
+    assert_eq!(after["mode"], "standing");
+    assert!(after["motion"].is_null());
+    let (b0, b1) = (body(&before), body(&after));
+    for k in 0..3 {
+        assert!(
+            (b0[k] - b1[k]).abs() < 1e-3,
+            "the robot moved: {b0:?} -> {b1:?}"
+        );
+    }
+    assert!(
+        after["cycle"].as_u64() > before["cycle"].as_u64(),
+        "the loop kept running"
+    );
+    // The daemon still serves a legitimate client.
+    let mut c2 = Client::connect(&d.socket).unwrap();
+    ok(&mut c2, Request::Sit);
+    wait_mode(&mut c2, "home", 60.0);
+    sigterm_and_wait(&mut d);
+}
+
+#[test]
+fn missing_socket_and_second_daemon_are_clear_errors() {
+    let d = start("second", "flat");
+    let out = Command::new(env!("CARGO_BIN_EXE_octopusd"))
+        .args(["run", "--fast", "--rt-priority", "0", "--no-mlock"])
+        .arg("--socket")
+        .arg(&d.socket)
+        .arg("--log-dir")
+        .arg(&d.dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("another octopusd is running"), "{err}");
+    let e = Client::connect(Path::new("/nonexistent/x.sock"))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("is octopusd running"));
+}

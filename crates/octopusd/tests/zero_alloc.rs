@@ -1,0 +1,116 @@
+//! The real-time path allocates nothing: 10 000 cycles of the whole loop body
+//! (simulated drives, kinematics, estimator, gait, limits, telemetry push)
+//! while the robot walks, counted by a global allocator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
+use octopus_estimation::EstimationConfig;
+use octopus_gait::{GaitConfig, GaitState};
+use octopus_robot::RobotDescription;
+use octopus_sim::{Scenario, SimRobot};
+use octopus_telemetry::CycleRecord;
+use octopusd::controller::Controller;
+use octopusd::link::ControlCommand;
+
+struct Counting;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; only counts on this thread.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            COUNT.with(|c| c.set(c.get() + 1));
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new: usize) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            COUNT.with(|c| c.set(c.get() + 1));
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new) }
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+#[test]
+fn ten_thousand_walking_cycles_allocate_nothing() {
+    let robot = RobotDescription::octopus3();
+    let mut sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
+    let mut ctl = Controller::new(
+        &robot,
+        &EstimationConfig::default(),
+        GaitConfig::default(),
+        sim.cycle_period_s(),
+    )
+    .unwrap();
+    let (mut tx, mut rx) = octopus_telemetry::channel(64);
+    let mut fb = BusFeedback::default();
+    let mut cmds = [DriveCommand::default(); AXIS_COUNT];
+    let mut step = |ctl: &mut Controller, sim: &mut SimRobot| {
+        let bus = sim.exchange(&cmds, &mut fb);
+        let mut rec = CycleRecord::default();
+        ctl.cycle(&fb, bus.as_ref().map(|_| ()), &mut cmds, &mut rec);
+        tx.push(rec);
+        while rx.pop().is_some() {}
+    };
+    ctl.handle(ControlCommand::Enable).unwrap();
+    for _ in 0..200 {
+        step(&mut ctl, &mut sim);
+    }
+    ctl.handle(ControlCommand::Stand).unwrap();
+    let mut n = 0;
+    while ctl.gait_state() != GaitState::Standing {
+        step(&mut ctl, &mut sim);
+        n += 1;
+        assert!(n < 20_000, "did not stand up");
+    }
+    ctl.handle(ControlCommand::Walk {
+        steps: 50,
+        stride_m: None,
+        heading_rad: 0.0,
+    })
+    .unwrap();
+    // Warm-up into the walk, then count.
+    for _ in 0..1000 {
+        step(&mut ctl, &mut sim);
+    }
+    COUNTING.with(|c| c.set(true));
+    for i in 0..10_000 {
+        step(&mut ctl, &mut sim);
+        // Commands are handled on the loop too: refused and accepted ones.
+        if i == 3000 {
+            assert!(ctl.handle(ControlCommand::Calibrate).is_err());
+            assert!(ctl.handle(ControlCommand::Turn { angle_rad: 0.3 }).is_err());
+            assert!(ctl.handle(ControlCommand::Enable).is_ok());
+        }
+        if i == 9990 {
+            ctl.handle(ControlCommand::Stop).unwrap();
+        }
+    }
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(
+        ctl.gait_state(),
+        GaitState::Walking,
+        "the robot kept walking"
+    );
+    assert!(ctl.fault().is_none(), "{:?}", ctl.fault());
+    assert_eq!(
+        COUNT.with(|c| c.get()),
+        0,
+        "allocations on the real-time path"
+    );
+}
