@@ -15,8 +15,9 @@ use nalgebra::{Matrix3, Vector3};
 type Vec3 = Vector3<f64>;
 type Mat3 = Matrix3<f64>;
 
-/// Newton stops when every length residual is below this (m).
-const NEWTON_TOLERANCE_M: f64 = 1e-11;
+/// Newton stops when every length residual is below this (m): a nanometre,
+/// 0.4 mN of contact force at 4e5 N/m.
+const NEWTON_TOLERANCE_M: f64 = 1e-9;
 /// Newton gives up after this many iterations (the warm start needs 1–2).
 const NEWTON_MAX_ITERATIONS: u32 = 30;
 
@@ -52,6 +53,8 @@ pub struct LinkageState {
     pub dcom_dq: Mat3,
     /// Thigh rotation L←T.
     pub rotation: Mat3,
+    /// (d lengths / d q)⁻¹ = d q / d lengths; zero at a singular configuration.
+    pub dq_dl: Mat3,
 }
 
 fn ry(a: f64) -> (Mat3, Mat3) {
@@ -107,6 +110,7 @@ impl LinkagePoints {
             com_l: com,
             dcom_dq: dcom,
             rotation: r,
+            dq_dl: dl.try_inverse().unwrap_or_else(Mat3::zeros),
         }
     }
 
@@ -145,7 +149,10 @@ impl LinkagePoints {
             if res.amax() < NEWTON_TOLERANCE_M {
                 return Some(st);
             }
-            let step = st.dl_dq.try_inverse()? * res;
+            if st.dq_dl == Mat3::zeros() {
+                return None;
+            }
+            let step = st.dq_dl * res;
             // Limit the step so a bad start cannot throw the angles around.
             let scale = (0.3 / step.amax()).min(1.0);
             q += step * scale;
@@ -159,13 +166,13 @@ impl LinkagePoints {
 
 impl LinkageState {
     /// d foot / d lengths (in L): how the foot moves per actuator length.
-    pub fn foot_per_length(&self) -> Option<Mat3> {
-        self.dl_dq.try_inverse().map(|inv| self.dfoot_dq * inv)
+    pub fn foot_per_length(&self) -> Mat3 {
+        self.dfoot_dq * self.dq_dl
     }
 
     /// d com / d lengths (in L).
-    pub fn com_per_length(&self) -> Option<Mat3> {
-        self.dl_dq.try_inverse().map(|inv| self.dcom_dq * inv)
+    pub fn com_per_length(&self) -> Mat3 {
+        self.dcom_dq * self.dq_dl
     }
 }
 

@@ -34,7 +34,7 @@ use octopus_kinematics::BodyPose;
 use octopus_robot::{AXIS_COUNT, AxisId, RobotDescription};
 
 use crate::drive::{AxisConstants, DriveConfig, InjectedFault, SimDrive};
-use crate::linkage::{LinkagePoints, LinkageState};
+use crate::linkage::LinkagePoints;
 use crate::scenario::{InitialPose, Scenario};
 use crate::terrain::{Anchor, ContactParameters, Terrain, foot_contact};
 use crate::truth::GroundTruth;
@@ -112,9 +112,10 @@ struct LegPlant {
 }
 
 /// Per-leg quantities of the current sub-step.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct LegWork {
-    state: LinkageState,
+    q: Vec3,
+    dq_dl: Mat3,
     foot_b: Vec3,
     com_b: Vec3,
     j_foot_b: Mat3,
@@ -436,7 +437,7 @@ impl SimRobot {
         let primitives = self.terrain.primitive_count();
 
         // 1–2. Legs and contacts.
-        let mut work = [None::<LegWork>; 6];
+        let mut work = [LegWork::default(); 6];
         for (i, slot) in work.iter_mut().enumerate() {
             let leg = &self.legs[i];
             let lengths = Vec3::new(
@@ -450,8 +451,8 @@ impl SimRobot {
                 None => leg.points.evaluate(&self.warm_q[i]),
             };
             self.warm_q[i] = state.q;
-            let j_foot_l = state.foot_per_length().unwrap_or_else(Mat3::zeros);
-            let j_com_l = state.com_per_length().unwrap_or_else(Mat3::zeros);
+            let j_foot_l = state.foot_per_length();
+            let j_com_l = state.com_per_length();
             let foot_b = leg.rotation_bl * state.foot_l + leg.origin_b;
             let com_b = leg.rotation_bl * state.com_l + leg.origin_b;
             let j_foot_b = leg.rotation_bl * j_foot_l;
@@ -499,8 +500,9 @@ impl SimRobot {
                 f.on_box_side = contact.box_side;
                 f.sliding = contact.sliding;
             }
-            *slot = Some(LegWork {
-                state,
+            *slot = LegWork {
+                q: state.q,
+                dq_dl: state.dq_dl,
                 foot_b,
                 com_b,
                 j_foot_b,
@@ -508,10 +510,9 @@ impl SimRobot {
                 rotation_bt: leg.rotation_bl * state.rotation,
                 force_w,
                 jdot_ldot,
-            });
+            };
         }
         self.have_thigh_history = true;
-        let work = work.map(|w| w.expect("every leg computed above"));
 
         // 3. Body: 6×6 spatial inertia about the body origin (world axes).
         let mut m6 = Matrix6::<f64>::zeros();
@@ -595,9 +596,10 @@ impl SimRobot {
             let mut load = -(lw.j_foot_b.transpose() * f_b) - lw.j_com_b.transpose() * thigh_b;
             // Universal-joint stops: a generalised force on (α, β), carried by
             // the actuators through (∂l/∂q)⁻ᵀ.
-            let q = lw.state.q;
+            let q = lw.q;
             if q.x.abs() > UJOINT_LIMIT_RAD || q.y.abs() > UJOINT_LIMIT_RAD {
-                if let Some(inv) = lw.state.dl_dq.try_inverse() {
+                {
+                    let inv = lw.dq_dl;
                     let ldot = Vec3::new(
                         self.speed_m_s[3 * i],
                         self.speed_m_s[3 * i + 1],

@@ -349,7 +349,7 @@ impl Validator<'_> {
         if raw.name.trim().is_empty() {
             return Err(self.err("name", "must not be empty"));
         }
-        let substeps = raw.simulation.substeps.unwrap_or(4);
+        let substeps = raw.simulation.substeps.unwrap_or(2);
         if !(1..=100).contains(&substeps) {
             return Err(self.err(
                 "simulation.substeps",

@@ -137,3 +137,44 @@ fn runaway_actuator_with_stuck_encoder_stays_finite() {
     assert!(max_speed < 0.27, "max speed {max_speed}");
     assert!(t.actuator_length_m[i] > start + 0.05, "ran away");
 }
+
+#[test]
+fn physics_step_is_converged_at_the_default_two_substeps() {
+    // The same 4 s walk onto a brick at 2 (default) and 8 sub-steps per
+    // cycle: body pose and foot forces agree closely, so the step size is not
+    // what the results depend on.
+    let desc = octopus_robot::RobotDescription::octopus3();
+    let gait = ScriptedGait {
+        step_m: 0.14,
+        lift_m: 0.115,
+        half_period_s: 1.6,
+    };
+    let run = |substeps: u32| {
+        let mut sc = octopus_sim::Scenario::builtin("brick-10cm").unwrap();
+        assert_eq!(sc.substeps, 2);
+        sc.substeps = substeps;
+        let mut sim = octopus_sim::SimRobot::new(&desc, &sc).unwrap();
+        let mut h = Holder::new(standing_targets(&desc));
+        for c in 0..4000 {
+            h.targets = gait.targets(&desc, c as f64 * 1e-3);
+            h.step(&mut sim);
+        }
+        sim.ground_truth().clone()
+    };
+    let (a, b) = (run(2), run(8));
+    let dp = (a.body_pose.position_m - b.body_pose.position_m).norm();
+    assert!(dp < 1e-3, "body position differs by {dp} m");
+    assert!(a.body_pose.rotation.angle_to(&b.body_pose.rotation) < 1e-3);
+    // Vertical foot forces agree to a newton or so. The tangential ones are
+    // statically indeterminate (stance feet stuck to the ground pull against
+    // each other) and depend on the history of slip events, which the step
+    // size shifts: they agree to tens of newtons.
+    for (fa, fb) in a.feet.iter().zip(&b.feet) {
+        let (fa, fb) = (fa.contact_force_world_n, fb.contact_force_world_n);
+        assert!(
+            (fa.y - fb.y).abs() < 2.0 + 0.01 * fb.y.abs(),
+            "{fa:?} vs {fb:?}"
+        );
+        assert!((fa.xz() - fb.xz()).norm() < 50.0, "{fa:?} vs {fb:?}");
+    }
+}

@@ -1,0 +1,63 @@
+//! `exchange` runs on the controller's real-time thread: it must not
+//! allocate. A counting global allocator proves it over a walk on bricks with
+//! an external force and injected faults active.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use common::*;
+use nalgebra::Vector3;
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn exchange_does_not_allocate() {
+    let text = format!(
+        "{}\n[[faults]]\nkind = \"current-spike\"\nat_s = 0.5\nleg = 1\nactuator = 1\namplitude_a = 1.0\nduration_s = 0.1\n\
+         [[faults]]\nkind = \"stuck-encoder\"\nat_s = 0.7\nleg = 2\nactuator = 2\nduration_s = 0.05\n\
+         [[external_forces]]\nleg = 3\nfrom_s = 0.2\nforce_n = [0.0, -50.0, 0.0]\n",
+        octopus_sim::BUILTIN_SCENARIOS[2].1
+    );
+    let desc = octopus_robot::RobotDescription::octopus3();
+    let sc = octopus_sim::Scenario::from_toml_str(&text, std::path::Path::new("alloc")).unwrap();
+    let mut sim = octopus_sim::SimRobot::new(&desc, &sc).unwrap();
+    let gait = ScriptedGait {
+        step_m: 0.14,
+        lift_m: 0.115,
+        half_period_s: 0.8,
+    };
+    let targets: Vec<_> = (0..1500)
+        .map(|c| gait.targets(&desc, c as f64 * 1e-3))
+        .collect();
+    sim.set_foot_external_force(4, Vector3::new(0.0, -20.0, 0.0))
+        .unwrap();
+    let mut h = Holder::new(targets[0]);
+    COUNTING.store(true, Ordering::SeqCst);
+    for t in &targets {
+        h.targets = *t;
+        h.step(&mut sim);
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0);
+    assert!(sim.time_s() > 1.4);
+}
