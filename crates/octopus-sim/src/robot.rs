@@ -273,13 +273,30 @@ impl SimRobot {
         Ok(robot)
     }
 
-    /// Puts the legs in the initial pose and the body on the terrain, at rest.
+    /// Puts the legs in the initial pose and the body on the terrain, level
+    /// and at rest. "standing": the feet keep their x and z in B and reach
+    /// down to the surface below each of them (by the plant's own inverse
+    /// map), the body 0.85 m above their mean support height; on flat ground
+    /// exactly the pose of `robot-iii.md`. "home": minimum strokes, the body
+    /// as low as the highest support allows.
     fn place(&mut self, scenario: &Scenario) -> Result<(), SimError> {
-        let mut max_height = f64::NEG_INFINITY;
+        let [x, z] = scenario.initial.position_xz_m;
+        let nominal = STANDING_FEET_BODY_M.map(Vec3::from);
+        // Foot-centre heights the terrain supports under each standing foot.
+        let rest = std::array::from_fn::<f64, 6, _>(|i| {
+            let (h, per_radius) = self
+                .terrain
+                .support_below(x + nominal[i].x, z + nominal[i].z);
+            h + self.legs[i].foot_radius_m * per_radius
+        });
+        let mean_rest = rest.iter().sum::<f64>() / 6.0;
+        let body_y_standing = mean_rest - nominal[0].y;
+        let mut body_y = f64::NEG_INFINITY;
         for (i, leg) in self.legs.iter().enumerate() {
             let lengths = match scenario.initial.pose {
                 InitialPose::Standing => {
-                    let foot_b = Vec3::from(STANDING_FEET_BODY_M[i]);
+                    let mut foot_b = nominal[i];
+                    foot_b.y = rest[i] - body_y_standing;
                     let foot_l = leg.rotation_bl.transpose() * (foot_b - leg.origin_b);
                     leg.points.lengths_of(&leg.points.q_for_foot(&foot_l))
                 }
@@ -289,7 +306,7 @@ impl SimRobot {
             };
             for k in 0..3 {
                 let (min_m, max_m) = leg.strokes[k];
-                if lengths[k] < min_m - 1e-9 || lengths[k] > max_m + 1e-9 {
+                if !(lengths[k] >= min_m - 1e-9 && lengths[k] <= max_m + 1e-9) {
                     return Err(SimError::InitialPoseOutOfStroke {
                         scenario: scenario.name.clone(),
                         axis: AxisId::from_index(3 * i + k).expect("index < 18"),
@@ -309,12 +326,10 @@ impl SimRobot {
             })?;
             self.warm_q[i] = st.q;
             let foot_b = leg.rotation_bl * st.foot_l + leg.origin_b;
-            let [x, z] = scenario.initial.position_xz_m;
-            let h = self.terrain.height_below(x + foot_b.x, z + foot_b.z);
-            max_height = max_height.max(h + leg.foot_radius_m - foot_b.y);
+            let (h, per_radius) = self.terrain.support_below(x + foot_b.x, z + foot_b.z);
+            body_y = body_y.max(h + leg.foot_radius_m * per_radius - foot_b.y);
         }
-        let [x, z] = scenario.initial.position_xz_m;
-        self.position_m = Vec3::new(x, max_height, z);
+        self.position_m = Vec3::new(x, body_y, z);
         Ok(())
     }
 

@@ -165,13 +165,26 @@ impl Terrain {
 
     /// Height of the highest walking surface (ground or box top) below (x, z).
     pub fn height_below(&self, x: f64, z: f64) -> f64 {
-        let mut h = self.ground_below(x, z).0;
+        self.support_below(x, z).0
+    }
+
+    /// Height of the highest walking surface below (x, z) and the height a
+    /// sphere's centre rests above it per metre of radius (1 / normal_y: 1 on
+    /// level surfaces, 1/cos(angle) on the slope).
+    pub fn support_below(&self, x: f64, z: f64) -> (f64, f64) {
+        let (g, n) = self.ground_below(x, z);
+        let mut best = (g, 1.0 / n.y);
         for b in &self.boxes {
-            if x >= b.min_m.x && x <= b.max_m.x && z >= b.min_m.z && z <= b.max_m.z {
-                h = h.max(b.max_m.y);
+            if x >= b.min_m.x
+                && x <= b.max_m.x
+                && z >= b.min_m.z
+                && z <= b.max_m.z
+                && b.max_m.y > best.0
+            {
+                best = (b.max_m.y, 1.0);
             }
         }
-        h
+        best
     }
 }
 

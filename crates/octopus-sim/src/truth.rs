@@ -111,6 +111,20 @@ impl Default for GroundTruth {
 }
 
 impl GroundTruth {
+    /// Body-origin velocity in the body frame (m/s).
+    pub fn body_velocity_body_m_s(&self) -> Vec3 {
+        self.body_pose
+            .rotation
+            .inverse_transform_vector(&self.body_velocity_world_m_s)
+    }
+
+    /// Body angular velocity in the body frame (rad/s).
+    pub fn body_angular_velocity_body_rad_s(&self) -> Vec3 {
+        self.body_pose
+            .rotation
+            .inverse_transform_vector(&self.body_angular_velocity_world_rad_s)
+    }
+
     /// Sum of the vertical (world y) contact forces on all feet (N).
     pub fn total_vertical_contact_force_n(&self) -> f64 {
         self.feet.iter().map(|f| f.contact_force_world_n.y).sum()

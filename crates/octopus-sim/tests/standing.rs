@@ -218,3 +218,37 @@ fn robot_settles_well_within_the_default_settling_time() {
     println!("settling time {s:.3} s");
     assert!(s < 0.25, "settling took {s} s");
 }
+
+#[test]
+fn standing_on_a_slope_friction_holds_the_robot() {
+    // 10 degrees, rising forward, under the whole robot: the feet reach down
+    // to the slope, the body starts level; friction (mu 0.8 > tan 10 deg)
+    // holds it, and the terrain carries exactly the weight (world y) with no
+    // net horizontal force.
+    let text = octopus_sim::BUILTIN_SCENARIOS[0].1.replace(
+        "ground_height_m = 0.0",
+        "ground_height_m = 0.0\nslope = { angle_deg = 10.0, start_z_m = 2.0 }",
+    );
+    let sc = Scenario::from_toml_str(&text, std::path::Path::new("slope")).unwrap();
+    let desc = octopus_robot::RobotDescription::octopus3();
+    let mut sim = SimRobot::new(&desc, &sc).unwrap();
+    let targets: Vec<f64> = sim.ground_truth().actuator_length_m.to_vec();
+    let mut h = Holder::new(targets.try_into().unwrap());
+    let z0 = sim.ground_truth().body_pose.position_m.z;
+    h.run(&mut sim, 1000);
+    let t = sim.ground_truth();
+    let total: Vec3 = t.feet.iter().map(|f| f.contact_force_world_n).sum();
+    assert!(((total.y - WEIGHT_N) / WEIGHT_N).abs() < 0.01, "{total:?}");
+    assert!(
+        total.x.abs() < 0.01 * WEIGHT_N && total.z.abs() < 0.01 * WEIGHT_N,
+        "{total:?}"
+    );
+    assert!(t.feet.iter().all(|f| f.in_contact && !f.sliding));
+    assert!(
+        (t.body_pose.position_m.z - z0).abs() < 1e-3,
+        "did not slide down"
+    );
+    assert!(t.body_velocity_world_m_s.norm() < 1e-4);
+    // The feet stand at different heights: the front ones higher (forward is -z).
+    assert!(t.feet[0].position_world_m.y > t.feet[2].position_world_m.y + 0.2);
+}
