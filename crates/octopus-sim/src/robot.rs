@@ -16,16 +16,25 @@
 //! 4. each actuator feels the load the linkage needs to balance the foot
 //!    force, thigh gravity and thigh inertia — by virtual work,
 //!    `load = −J_footᵀ·F_foot − J_comᵀ·m_t·(g − a_com)`, with `J = ∂p/∂l` of
-//!    the plant's own linkage model — and moves by
-//!    `m_r·a = F_motor − friction − load (+ end stop, brake)`;
-//! 5. semi-implicit Euler integration.
+//!    the plant's own linkage model (plus the universal-joint range stops,
+//!    through `(∂l/∂q)⁻ᵀ`) — and the leg's three actuators move by
+//!    `(m_r·I + m_t·J_comᵀ·J_com)·l̈ = F_motor − friction − load′ (+ end
+//!    stops, brakes)`, where `load′` is the load without the thigh's `J_com·l̈`
+//!    part (taken implicitly: seen through J_com the thigh can weigh as much
+//!    as the 560 kg reflected inertia);
+//! 5. semi-implicit Euler integration of body and actuators.
 //!
-//! Simplifications (documented, configurable where it matters): the thighs'
-//! rotational inertia rides with the body but its swing relative to the body
-//! is not fed back; the foot's spin is ignored at the contact point; the
-//! current loop is ideal; the motor force law F = η·Kt·I·2π/S holds in both
-//! directions; body–terrain contact is not modelled (end stops keep the
-//! body above the feet).
+//! The thigh's rotational inertia enters the actuators for its rotation
+//! relative to the body (J_ω = ∂ω/∂l of the plant's own linkage).
+//!
+//! Simplifications: the actuators do not feel the thigh's rotational inertia
+//! from the body's own angular acceleration, and the body does not feel the
+//! thigh's relative rotation (only its relative translation); the body sees the thighs'
+//! relative acceleration one sub-step late; the foot's spin is ignored at the
+//! contact point; the current loop is ideal; the motor force law
+//! F = η·Kt·I·2π/S holds in both directions; the universal joint's range
+//! (60°) is assumed; body–terrain contact is not modelled (end stops and
+//! joint stops keep the body above the feet).
 
 use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
 use octopus_bus::cia402::Cia402State;
@@ -124,6 +133,10 @@ struct LegWork {
     force_w: Vec3,
     /// J̇_com·l̇ (m/s², body frame).
     jdot_ldot: Vec3,
+    /// Thigh rotational inertia seen by the actuators: J_ωᵀ·I·J_ω (kg).
+    rot_mass: Mat3,
+    /// Its velocity-product load: J_ωᵀ·(I·J̇_ω·l̇ + ω×I·ω) (N).
+    rot_bias: Vec3,
 }
 
 /// The simulated Octopus III behind [`DriveBus`].
@@ -157,14 +170,27 @@ pub struct SimRobot {
     anchors: Vec<Anchor>,
     thigh_rel_velocity_b: [Vec3; 6],
     thigh_rel_accel_b: [Vec3; 6],
-    j_com_prev: [Mat3; 6],
-    have_thigh_history: bool,
+    /// J_com and J_ω of the last two sub-steps, for J̇ (second-order backward
+    /// difference; the first-order one pumped energy into a swinging thigh).
+    j_com_prev: [[Mat3; 2]; 6],
+    j_omega_prev: [[Mat3; 2]; 6],
+    thigh_history: u8,
     api_force_w: [Vec3; 6],
     faults: Vec<crate::scenario::FaultEvent>,
     next_fault: usize,
     external: Vec<crate::scenario::ExternalForceEvent>,
     rng: SplitMix64,
     truth: GroundTruth,
+}
+
+/// d/dt of a matrix from its value now and at the last `history` (0–2)
+/// sub-steps: second-order backward difference when two are known.
+fn time_derivative(now: &Mat3, prev: &[Mat3; 2], history: u8, dt: f64) -> Mat3 {
+    match history {
+        0 => Mat3::zeros(),
+        1 => (now - prev[0]) / dt,
+        _ => (now * 3.0 - prev[0] * 4.0 + prev[1]) / (2.0 * dt),
+    }
 }
 
 fn skew(v: &Vec3) -> Mat3 {
@@ -239,8 +265,9 @@ impl SimRobot {
             anchors: vec![Anchor::default(); 6 * primitives],
             thigh_rel_velocity_b: [Vec3::zeros(); 6],
             thigh_rel_accel_b: [Vec3::zeros(); 6],
-            j_com_prev: [Mat3::zeros(); 6],
-            have_thigh_history: false,
+            j_com_prev: [[Mat3::zeros(); 2]; 6],
+            j_omega_prev: [[Mat3::zeros(); 2]; 6],
+            thigh_history: 0,
             api_force_w: [Vec3::zeros(); 6],
             faults: scenario.faults.clone(),
             next_fault: 0,
@@ -268,6 +295,7 @@ impl SimRobot {
         robot.external = external;
         robot.time_s = 0.0;
         robot.cycle = 0;
+        robot.truth.actuator_work_j = [0.0; AXIS_COUNT];
         robot.truth.time_s = 0.0;
         robot.truth.cycle = 0;
         Ok(robot)
@@ -493,12 +521,23 @@ impl SimRobot {
             // Thigh motion relative to the body (for its inertia):
             // v = J_c·l̇, a = J_c·l̈ + J̇_c·l̇ (J̇_c by difference over the sub-step).
             self.thigh_rel_velocity_b[i] = j_com_b * ldot;
-            let jdot_ldot = if self.have_thigh_history {
-                (j_com_b - self.j_com_prev[i]) * ldot / dt
-            } else {
-                Vec3::zeros()
-            };
-            self.j_com_prev[i] = j_com_b;
+            let jdot_ldot =
+                time_derivative(&j_com_b, &self.j_com_prev[i], self.thigh_history, dt) * ldot;
+            self.j_com_prev[i] = [j_com_b, self.j_com_prev[i][0]];
+            // The thigh's rotation relative to the body: ω = α̇·y + β̇·Ry(α)·z
+            // (in L), so J_ω = R_BL·[y, Ry(α)·z, 0]·∂q/∂l.
+            let (sa, ca) = state.q.x.sin_cos();
+            let w_q = Mat3::new(0.0, sa, 0.0, 1.0, 0.0, 0.0, 0.0, ca, 0.0);
+            let j_omega_b = leg.rotation_bl * w_q * state.dq_dl;
+            let rotation_bt = leg.rotation_bl * state.rotation;
+            let inertia_b = rotation_bt * self.thigh_inertia_t * rotation_bt.transpose();
+            let omega_rel = j_omega_b * ldot;
+            let jdot_omega =
+                time_derivative(&j_omega_b, &self.j_omega_prev[i], self.thigh_history, dt) * ldot;
+            self.j_omega_prev[i] = [j_omega_b, self.j_omega_prev[i][0]];
+            let rot_mass = j_omega_b.transpose() * inertia_b * j_omega_b;
+            let rot_bias = j_omega_b.transpose()
+                * (inertia_b * jdot_omega + omega_rel.cross(&(inertia_b * omega_rel)));
             if record {
                 let f = &mut self.truth.feet[i];
                 f.position_world_m = foot_w;
@@ -522,12 +561,14 @@ impl SimRobot {
                 com_b,
                 j_foot_b,
                 j_com_b,
-                rotation_bt: leg.rotation_bl * state.rotation,
+                rotation_bt,
                 force_w,
                 jdot_ldot,
+                rot_mass,
+                rot_bias,
             };
         }
-        self.have_thigh_history = true;
+        self.thigh_history = (self.thigh_history + 1).min(2);
 
         // 3. Body: 6×6 spatial inertia about the body origin (world axes).
         let mut m6 = Matrix6::<f64>::zeros();
@@ -632,7 +673,9 @@ impl SimRobot {
                     load -= inv.transpose() * tau;
                 }
             }
-            let ldd = self.leg_actuators(i, &load, &lw.j_com_b, dt, frac, record);
+            load += lw.rot_bias;
+            let thigh_mass = lw.j_com_b.transpose() * lw.j_com_b * self.thigh_mass_kg + lw.rot_mass;
+            let ldd = self.leg_actuators(i, &load, &thigh_mass, dt, frac, record);
             self.thigh_rel_accel_b[i] = lw.j_com_b * ldd + lw.jdot_ldot;
         }
 
@@ -657,15 +700,16 @@ impl SimRobot {
     }
 
     /// Advances leg `leg`'s three actuators by one sub-step under the
-    /// mechanism load `load_n` (everything but the thigh's J_c·l̈ inertia,
-    /// which enters the leg's 3×3 mass matrix m_r·I + m_t·J_cᵀ·J_c: the thigh
-    /// can weigh as much as the reflected inertia once seen through J_c, too
-    /// much to lag explicitly). Returns l̈.
+    /// mechanism load `load_n` (everything but the thigh's l̈-proportional
+    /// inertia `thigh_mass`·l̈, which enters the leg's 3×3 mass matrix
+    /// m_r·I + m_t·J_cᵀ·J_c + J_ωᵀ·I·J_ω: the thigh can weigh as much as the
+    /// reflected inertia once seen through J_c, too much to lag explicitly).
+    /// Returns l̈.
     fn leg_actuators(
         &mut self,
         leg: usize,
         load_n: &Vec3,
-        j_com_b: &Mat3,
+        thigh_mass: &Mat3,
         dt: f64,
         frac: f64,
         record: bool,
@@ -713,7 +757,7 @@ impl SimRobot {
                 }
             }
         }
-        let mut mass = Mat3::identity() * m_r + j_com_b.transpose() * j_com_b * self.thigh_mass_kg;
+        let mut mass = Mat3::identity() * m_r + thigh_mass;
         for k in 0..3 {
             if locked[k] {
                 for j in 0..3 {
@@ -728,7 +772,7 @@ impl SimRobot {
             .cholesky()
             .map(|c| c.solve(&rhs))
             .unwrap_or_else(|| rhs / m_r);
-        let inertial = j_com_b.transpose() * (j_com_b * ldd) * self.thigh_mass_kg;
+        let inertial = thigh_mass * ldd;
         for k in 0..3 {
             let ax = 3 * leg + k;
             let v = self.speed_m_s[ax];
@@ -739,6 +783,9 @@ impl SimRobot {
             }
             self.speed_m_s[ax] = v_new;
             self.length_m[ax] += v_new * dt;
+            // Trapezoidal in velocity: F·v_new·dt would over-count the
+            // inertial work by F·a·dt²/2 every sub-step.
+            self.truth.actuator_work_j[ax] += (load_n[k] + inertial[k]) * 0.5 * (v + v_new) * dt;
             if record {
                 self.truth.actuator_load_n[ax] = load_n[k] + inertial[k];
                 self.truth.motor_force_n[ax] = motor[k];

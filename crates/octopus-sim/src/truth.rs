@@ -83,6 +83,9 @@ pub struct GroundTruth {
     /// actuator must push outward): from foot forces, thigh gravity and thigh
     /// inertia, by virtual work on the plant's own linkage model.
     pub actuator_load_n: [f64; AXIS_COUNT],
+    /// Work each actuator has done on the linkage since t = 0 (J): the sum
+    /// of load × travel over every physics sub-step (energy bookkeeping).
+    pub actuator_work_j: [f64; AXIS_COUNT],
     /// Force the motor delivers at the screw (N, positive outward).
     pub motor_force_n: [f64; AXIS_COUNT],
     /// True motor current (A), before measurement noise and quantisation.
@@ -103,6 +106,7 @@ impl Default for GroundTruth {
             actuator_length_m: [0.0; AXIS_COUNT],
             actuator_velocity_m_s: [0.0; AXIS_COUNT],
             actuator_load_n: [0.0; AXIS_COUNT],
+            actuator_work_j: [0.0; AXIS_COUNT],
             motor_force_n: [0.0; AXIS_COUNT],
             motor_current_a: [0.0; AXIS_COUNT],
             braked: [false; AXIS_COUNT],
