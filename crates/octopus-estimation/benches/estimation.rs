@@ -70,3 +70,29 @@ fn estimate_and_detect_six_legs(b: Bencher, kind: FilterKind) {
         pipe.update(black_box(&inputs[k])).unwrap().1.len()
     });
 }
+
+/// Baseline: what any Jacobian-based estimate must do anyway, six warm FK
+/// solves and six Jacobians, on the same inputs.
+#[divan::bench]
+fn baseline_fk_and_jacobians_six_legs(b: Bencher) {
+    let (d, inputs) = inputs();
+    let kin = d.body_kinematics();
+    let mut seeds = [None; 6];
+    let mut k = 0;
+    b.bench_local(|| {
+        k = (k + 1) % inputs.len();
+        let input = black_box(&inputs[k]);
+        let mut acc = 0.0;
+        for (leg, seed) in seeds.iter_mut().enumerate() {
+            let l = Vec3::new(
+                input.position_m[3 * leg],
+                input.position_m[3 * leg + 1],
+                input.position_m[3 * leg + 2],
+            );
+            let sol = kin.leg(leg).forward(&l, *seed).unwrap();
+            *seed = Some(sol.seed);
+            acc += kin.leg(leg).jacobians(&sol.pose).unwrap().force[(0, 0)];
+        }
+        acc
+    });
+}

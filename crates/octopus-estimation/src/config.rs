@@ -108,6 +108,21 @@ pub struct CompensationConfig {
     pub coulomb_velocity_band_m_s: f64,
 }
 
+impl CompensationConfig {
+    /// Every model term off (the raw Jacobian image of the screw forces),
+    /// the band kept at its default: for comparisons.
+    pub fn disabled() -> Self {
+        CompensationConfig {
+            actuator_inertia: false,
+            coulomb_friction: false,
+            viscous_friction: false,
+            leg_gravity: false,
+            leg_inertia: false,
+            ..CompensationConfig::default()
+        }
+    }
+}
+
 impl Default for CompensationConfig {
     fn default() -> Self {
         CompensationConfig {

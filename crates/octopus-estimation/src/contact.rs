@@ -193,7 +193,7 @@ pub enum ContactError {
     /// The obstacle direction is unusable.
     #[error("leg {leg}: obstacle direction {rule}")]
     Direction {
-        /// Leg number 1–6.
+        /// Leg number 1–6 (0: all legs, from the walking direction).
         leg: usize,
         /// The rule broken.
         rule: String,
@@ -244,11 +244,28 @@ impl ContactDetector {
         self.direction[leg]
     }
 
+    /// Sets every leg's obstacle direction from the body's horizontal walking
+    /// direction: an obstacle pushes the foot the opposite way.
+    pub fn set_walking_direction(&mut self, walking_body: Vec3) -> Result<(), ContactError> {
+        let back = horizontal_unit((-walking_body).into())
+            .map_err(|rule| ContactError::Direction { leg: 0, rule })?;
+        self.direction = [back; LEG_COUNT];
+        Ok(())
+    }
+
     /// Forgets leg `leg`'s state (in the air, unblocked, no debounce run), e.g.
     /// when the gait knows better.
     pub fn reset_leg(&mut self, leg: usize) {
         self.touchdown[leg].reset();
         self.obstacle[leg].reset();
+    }
+
+    /// Sets leg `leg`'s state without an event (e.g. standing at start-up,
+    /// so the loaded feet do not report a touchdown), and clears its debounce runs.
+    pub fn set_state(&mut self, leg: usize, state: LegContact) {
+        self.reset_leg(leg);
+        self.touchdown[leg].active = state.touchdown;
+        self.obstacle[leg].active = state.obstacle;
     }
 
     /// The current state of leg `leg`.
@@ -409,6 +426,34 @@ mod tests {
         );
         d.reset_leg(0);
         assert_eq!(d.state(0), LegContact::default());
+    }
+
+    #[test]
+    fn walking_direction_sets_every_leg_and_state_can_be_preset() {
+        let mut d = detector(1);
+        // Walking diagonally forward-left: obstacles push back-right.
+        d.set_walking_direction(Vec3::new(-1.0, 0.0, -1.0)).unwrap();
+        let back = Vec3::new(1.0, 0.0, 1.0) / 2f64.sqrt();
+        for leg in 0..LEG_COUNT {
+            assert!((d.obstacle_direction(leg) - back).norm() < 1e-15);
+        }
+        assert!(d.set_walking_direction(Vec3::zeros()).is_err());
+        // Standing at start-up: preset touchdown, so no event for loaded feet,
+        // and unloading gives a lift-off.
+        let standing = LegContact {
+            touchdown: true,
+            obstacle: false,
+        };
+        for leg in 0..LEG_COUNT {
+            d.set_state(leg, standing);
+        }
+        let loaded = [Vec3::new(0.0, 1500.0, 0.0); LEG_COUNT];
+        assert!(d.update(0, &loaded).is_empty());
+        let mut f = loaded;
+        f[3] = Vec3::zeros();
+        let ev = d.update(1, &f);
+        assert_eq!(ev.len(), 1);
+        assert_eq!((ev.as_slice()[0].leg, ev.as_slice()[0].kind), (3, LiftOff));
     }
 
     #[test]

@@ -117,6 +117,14 @@ pub struct LegEstimate {
     pub valid: bool,
 }
 
+impl LegEstimate {
+    /// The body-frame foot force along a direction (N), e.g. −y for a load
+    /// hanging from the foot, +y for the ground.
+    pub fn force_along(&self, direction_body: &Vec3) -> f64 {
+        self.force_body_n.dot(&direction_body.normalize())
+    }
+}
+
 impl Default for LegEstimate {
     fn default() -> Self {
         LegEstimate {

@@ -7,7 +7,7 @@
 #![allow(clippy::needless_range_loop)] // legs and axes are indexed as numbered
 
 use super::*;
-use crate::config::FilterKind;
+use crate::config::{FilterConfig, FilterKind};
 
 const G: f64 = 9.81;
 
@@ -576,4 +576,111 @@ fn filtering_the_positions_keeps_pose_and_current_aligned() {
             "{kind:?}: aligned {a} N, raw pose {r} N"
         );
     }
+}
+
+#[test]
+fn bus_feedback_maps_axis_by_axis() {
+    let mut fb = BusFeedback::default();
+    for (i, ax) in fb.axes.iter_mut().enumerate() {
+        ax.position_m = 0.7 + i as f64 * 1e-3;
+        ax.velocity_m_s = -(i as f64);
+        ax.current_a = 0.5 * i as f64;
+    }
+    let input = EstimatorInput::from_bus(&fb);
+    for i in 0..AXIS_COUNT {
+        assert_eq!(input.position_m[i], 0.7 + i as f64 * 1e-3);
+        assert_eq!(input.velocity_m_s[i], -(i as f64));
+        assert_eq!(input.current_a[i], 0.5 * i as f64);
+    }
+}
+
+#[test]
+fn all_compensation_off_gives_the_bare_jacobian_image() {
+    let d = desc();
+    let lengths = standing_lengths(&d);
+    let mut cfg = config(FilterKind::None);
+    cfg.compensation = CompensationConfig::disabled();
+    let mut est = ForceEstimator::new(&d, &cfg).unwrap();
+    let mut input = static_input(&d, &lengths, &[Vec3::zeros(); LEG_COUNT]);
+    input.current_a = [1.0; AXIS_COUNT];
+    let out = est.update(&input).unwrap();
+    for leg in 0..LEG_COUNT {
+        let kin = LegKinematics::new(d.legs[leg].geometry);
+        let sol = kin.forward(&lengths[leg], None).unwrap();
+        let jac = kin.jacobians(&sol.pose).unwrap();
+        // 1 A on each motor: 989.6 N on each screw, mapped by J.
+        let f = jac.force * Vec3::repeat(d.drive.screw_force_per_amp_n());
+        assert!((out.legs[leg].force_leg_n - f).norm() < 1e-9);
+        let along = out.legs[leg].force_along(&Vec3::new(0.0, -2.0, 0.0));
+        assert!((along + out.legs[leg].force_body_n.y).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn current_noise_is_attenuated_as_the_filter_predicts() {
+    // White current noise (σ = 0.02 A ≈ 20 N per screw). The estimate is
+    // linear in the currents, so the force noise scales with the filter's
+    // white-noise gain √Σh²: for the 41-tap FIR that is computed from its
+    // taps, for the Butterworth from its impulse response.
+    use rand::rngs::SmallRng;
+    use rand::{Rng, SeedableRng};
+    let d = desc();
+    let lengths = standing_lengths(&d);
+    let base = static_input(&d, &lengths, &test_forces());
+    let run = |kind: FilterKind| -> f64 {
+        let mut rng = SmallRng::seed_from_u64(7);
+        let mut est = ForceEstimator::new(&d, &config(kind)).unwrap();
+        let (mut sum, mut sum_sq, mut n) = (0.0, 0.0, 0.0);
+        for k in 0..20_000 {
+            let mut input = base;
+            for i in input.current_a.iter_mut() {
+                // Box-Muller.
+                let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+                *i += 0.02 * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            }
+            let e = est.update(&input).unwrap().legs[4].force_body_n.y - test_forces()[4].y;
+            if k >= 1000 {
+                sum += e;
+                sum_sq += e * e;
+                n += 1.0;
+            }
+        }
+        (sum_sq / n - (sum / n).powi(2)).sqrt()
+    };
+    let raw = run(FilterKind::None);
+    let fir = run(FilterKind::Fir);
+    let bw = run(FilterKind::Butterworth);
+    let f = FilterConfig::default();
+    let h = crate::filter::fir_lowpass_taps(f.fir_taps, f.fir_cutoff_hz, 1000.0);
+    let fir_gain = h.iter().map(|c| c * c).sum::<f64>().sqrt();
+    let mut bq = crate::filter::ChannelFilter::new(
+        &FilterConfig {
+            kind: FilterKind::Butterworth,
+            ..f
+        },
+        1000.0,
+    );
+    let (mut out, mut energy) = ([0.0; AXIS_COUNT], 0.0);
+    bq.process(&[0.0; AXIS_COUNT], &mut out, None);
+    for k in 0..2000 {
+        let mut x = [0.0; AXIS_COUNT];
+        x[0] = if k == 0 { 1.0 } else { 0.0 };
+        bq.process(&x, &mut out, None);
+        energy += out[0] * out[0];
+    }
+    let bw_gain = energy.sqrt();
+    // Raw noise: tens of newtons at the foot.
+    assert!(raw > 10.0, "raw σ {raw} N");
+    assert!(
+        (fir / raw - fir_gain).abs() < 0.05 * fir_gain,
+        "FIR {} vs {fir_gain}",
+        fir / raw
+    );
+    assert!(
+        (bw / raw - bw_gain).abs() < 0.05 * bw_gain,
+        "BW {} vs {bw_gain}",
+        bw / raw
+    );
+    // Both cut the noise at least threefold.
+    assert!(fir_gain < 0.33 && bw_gain < 0.33, "{fir_gain} {bw_gain}");
 }
