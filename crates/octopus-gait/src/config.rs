@@ -41,6 +41,9 @@ pub struct GaitConfig {
     /// Stance feet keep this reserve above the bottom of their workspace so
     /// that a step down can still be found (0.03 m).
     pub depth_reserve_m: f64,
+    /// Every foot stays at least this far out on its own side of the body
+    /// (|x| in B; assumed 0.15 m, so left and right feet never cross).
+    pub min_foot_lateral_m: f64,
     /// Every actuator stays this far inside its stroke (0.005 m).
     pub stroke_margin_m: f64,
     /// Default body advance per step (0.1 m; a swinging foot moves twice that).
@@ -97,6 +100,7 @@ impl Default for GaitConfig {
             max_retries: 6,
             body_raise_m: 0.08,
             depth_reserve_m: 0.03,
+            min_foot_lateral_m: 0.15,
             stroke_margin_m: 0.005,
             default_step_m: 0.1,
             default_turn_step_rad: 10f64.to_radians(),
@@ -192,6 +196,7 @@ impl GaitConfig {
         non_negative("body_raise_m", self.body_raise_m)?;
         non_negative("depth_reserve_m", self.depth_reserve_m)?;
         non_negative("stroke_margin_m", self.stroke_margin_m)?;
+        non_negative("min_foot_lateral_m", self.min_foot_lateral_m)?;
         positive("default_step_m", self.default_step_m)?;
         positive("default_turn_step_rad", self.default_turn_step_rad)?;
         positive("detection_latency_s", self.detection_latency_s)?;

@@ -1015,3 +1015,6 @@ enum MotionProblem {
     Leg(usize),
     Unstable(f64),
 }
+
+#[cfg(test)]
+mod tests;

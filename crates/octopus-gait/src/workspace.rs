@@ -1,5 +1,6 @@
 //! Where each foot may go: the leg's inverse kinematics with every actuator a
-//! margin inside its stroke, and the height limit below the body plane. Also
+//! margin inside its stroke, the height limit below the body plane, and its
+//! own side of the body (so left and right feet never cross). Also
 //! the robot's centre of mass for a set of foot positions.
 
 use octopus_kinematics::{LEG_COUNT, LegKinematics, Mounting, Stroke, Vec3};
@@ -31,6 +32,7 @@ pub struct Workspace {
     strokes: [[Stroke; 3]; LEG_COUNT],
     margin_m: f64,
     max_foot_y_m: f64,
+    min_lateral_m: f64,
     body_mass_kg: f64,
     body_com_m: Vec3,
     thigh_mass_kg: f64,
@@ -50,6 +52,7 @@ impl Workspace {
             strokes: robot.legs.each_ref().map(|l| *l.geometry.strokes()),
             margin_m: cfg.stroke_margin_m,
             max_foot_y_m: -cfg.min_foot_depth_m,
+            min_lateral_m: cfg.min_foot_lateral_m,
             body_mass_kg: robot.mass.body_mass_kg,
             body_com_m: robot.mass.body_com_m,
             thigh_mass_kg: robot.mass.thigh_mass_kg,
@@ -83,6 +86,13 @@ impl Workspace {
         margin_m: f64,
     ) -> Option<Vec3> {
         if height == HeightLimit::Enforced && p.y > self.max_foot_y_m + 1e-12 {
+            return None;
+        }
+        let outward = match self.sides[leg] {
+            Side::Left => -p.x,
+            Side::Right => p.x,
+        };
+        if outward < self.min_lateral_m {
             return None;
         }
         let sol = self.legs[leg]

@@ -340,6 +340,14 @@ impl Sim {
                 return Err(format!("leg {} actuator {}: {l} m", i + 1, k + 1));
             }
         }
+        let outward = if leg.side == Side::Left { -p.x } else { p.x };
+        if outward < 0.15 - 1e-9 {
+            return Err(format!(
+                "leg {}: foot at x {} crosses toward the other side",
+                i + 1,
+                p.x
+            ));
+        }
         if walking && p.y > self.height_limit_y_m + 1e-9 {
             return Err(format!("leg {}: foot at y {} above the limit", i + 1, p.y));
         }

@@ -1,0 +1,226 @@
+//! Command validation and fault handling, with a trivial plant (measured =
+//! target, no contacts) since no leg swings here.
+
+use super::*;
+
+fn home_inputs(robot: &RobotDescription) -> GaitInputs {
+    GaitInputs {
+        dt_s: 0.001,
+        legs: std::array::from_fn(|i| {
+            let leg = &robot.legs[i];
+            let k = octopus_kinematics::LegKinematics::new(leg.geometry);
+            let st = leg.geometry.strokes();
+            let l = Vec3::new(st[0].min_m, st[1].min_m, st[2].min_m);
+            LegInput {
+                foot_m: leg.mounting.to_body(&k.forward(&l, None).unwrap().foot_m),
+                ground_contact: false,
+                obstacle_contact: false,
+            }
+        }),
+    }
+}
+
+/// Runs the gait with measured = last target until it stands.
+fn standing() -> Gait {
+    let robot = RobotDescription::octopus3();
+    let mut g = Gait::new(&robot, GaitConfig::default()).unwrap();
+    let mut inp = home_inputs(&robot);
+    let out = g.step(&inp);
+    assert_eq!(out.state, GaitState::Home);
+    g.command(GaitCommand::StandUp).unwrap();
+    for _ in 0..100_000 {
+        let out = g.step(&inp);
+        for i in 0..LEG_COUNT {
+            inp.legs[i].foot_m = out.legs[i].target_m;
+        }
+        if out.state == GaitState::Standing {
+            // The standing pose is the footprint at the standing height.
+            for i in 0..LEG_COUNT {
+                assert!((out.legs[i].target_m - g.cfg.standing_foot_m(i)).norm() < 1e-12);
+            }
+            return g;
+        }
+    }
+    panic!("never stood up");
+}
+
+#[test]
+fn commands_in_the_wrong_state_are_refused() {
+    let robot = RobotDescription::octopus3();
+    let mut g = Gait::new(&robot, GaitConfig::default()).unwrap();
+    let walk = GaitCommand::Walk {
+        steps: 1,
+        step_m: 0.1,
+        heading_rad: 0.0,
+    };
+    for cmd in [walk, GaitCommand::Stop, GaitCommand::SitDown] {
+        assert!(matches!(
+            g.command(cmd),
+            Err(GaitError::WrongState {
+                state: GaitState::Home,
+                ..
+            })
+        ));
+    }
+    g.step(&home_inputs(&robot));
+    g.command(GaitCommand::StandUp).unwrap();
+    assert!(matches!(
+        g.command(GaitCommand::StandUp),
+        Err(GaitError::WrongState {
+            state: GaitState::StandingUp,
+            ..
+        })
+    ));
+    let mut g = standing();
+    assert!(g.command(GaitCommand::StandUp).is_err());
+    g.command(walk).unwrap();
+    assert!(matches!(
+        g.command(walk),
+        Err(GaitError::WrongState {
+            state: GaitState::Walking,
+            ..
+        })
+    ));
+    assert!(g.command(GaitCommand::SitDown).is_err());
+}
+
+#[test]
+fn walk_parameters_are_validated_before_anything_moves() {
+    let mut g = standing();
+    let before = g.targets();
+    let walk = |steps, step_m, heading_rad| GaitCommand::Walk {
+        steps,
+        step_m,
+        heading_rad,
+    };
+    assert_eq!(g.command(walk(0, 0.1, 0.0)), Err(GaitError::ZeroSteps));
+    assert!(matches!(
+        g.command(walk(3, f64::NAN, 0.0)),
+        Err(GaitError::NotFinite {
+            param: "step_m",
+            ..
+        })
+    ));
+    assert!(matches!(
+        g.command(walk(3, 0.1, f64::INFINITY)),
+        Err(GaitError::NotFinite {
+            param: "heading_rad",
+            ..
+        })
+    ));
+    assert!(matches!(
+        g.command(walk(3, -0.1, 0.0)),
+        Err(GaitError::StepNotPositive { .. })
+    ));
+    let Err(GaitError::OutOfWorkspace { max_step_m, .. }) = g.command(walk(3, 0.6, 0.0)) else {
+        panic!("a 0.6 m step must not fit the workspace");
+    };
+    // The reported limit is the real one: just below it is accepted, just
+    // above it refused.
+    assert!(max_step_m > 0.1 && max_step_m < 0.6, "{max_step_m}");
+    assert!(g.command(walk(1, max_step_m * 1.01, 0.0)).is_err());
+    assert!(matches!(
+        g.command(GaitCommand::Turn { angle_rad: 0.0 }),
+        Err(GaitError::ZeroAngle)
+    ));
+    assert!(matches!(
+        g.command(GaitCommand::Turn {
+            angle_rad: f64::NAN
+        }),
+        Err(GaitError::NotFinite { .. })
+    ));
+    assert_eq!(g.state(), GaitState::Standing);
+    assert_eq!(g.targets(), before);
+    g.command(walk(1, max_step_m * 0.99, 0.0)).unwrap();
+    assert_eq!(g.state(), GaitState::Walking);
+}
+
+#[test]
+fn sideways_steps_have_their_own_limit() {
+    let g = standing();
+    let m = |h: f64, s: f64| Motion {
+        t: Vec3::new(-h.sin(), 0.0, -h.cos()) * s,
+        yaw_rad: 0.0,
+    };
+    assert!(g.check_motion(&m(0.0, 0.1)).is_ok());
+    assert!(
+        g.check_motion(&m(std::f64::consts::FRAC_PI_2, 0.05))
+            .is_ok()
+    );
+    assert!(
+        g.check_motion(&m(std::f64::consts::FRAC_PI_2, 0.5))
+            .is_err()
+    );
+}
+
+#[test]
+fn a_foot_that_does_not_follow_halts_the_gait() {
+    let mut g = standing();
+    let mut inp = GaitInputs {
+        dt_s: 0.001,
+        legs: std::array::from_fn(|i| LegInput {
+            foot_m: g.legs[i].target_m(),
+            ground_contact: true,
+            obstacle_contact: false,
+        }),
+    };
+    inp.legs[2].foot_m.y += 0.08;
+    let out = g.step(&inp);
+    assert_eq!(out.state, GaitState::Halted);
+    assert!(matches!(
+        out.event,
+        Some(GaitEvent::Halted(HaltReason::TrackingError { leg: 3, .. }))
+    ));
+    // Halted holds every target and refuses motion, but may sit down.
+    let held = g.targets();
+    inp.legs[2].foot_m.y -= 0.08;
+    assert_eq!(g.step(&inp).legs.map(|l| l.target_m), held);
+    assert!(g.command(GaitCommand::Stop).is_err());
+    g.command(GaitCommand::SitDown).unwrap();
+}
+
+#[test]
+fn bad_cycle_time_and_non_finite_feet_halt() {
+    let mut g = standing();
+    let inp = GaitInputs {
+        dt_s: f64::NAN,
+        legs: std::array::from_fn(|i| LegInput {
+            foot_m: g.legs[i].target_m(),
+            ground_contact: true,
+            obstacle_contact: false,
+        }),
+    };
+    assert!(matches!(
+        g.step(&inp).last_fault,
+        Some(HaltReason::BadTimeStep { .. })
+    ));
+    let mut g = standing();
+    let mut inp = GaitInputs { dt_s: 0.001, ..inp };
+    inp.legs[5].foot_m.x = f64::NAN;
+    assert_eq!(
+        g.step(&inp).last_fault,
+        Some(HaltReason::NonFiniteInput { leg: 6 })
+    );
+}
+
+#[test]
+fn invalid_config_is_refused() {
+    let cfg = GaitConfig {
+        step_lift_m: -0.1,
+        ..GaitConfig::default()
+    };
+    let e = Gait::new(&RobotDescription::octopus3(), cfg).unwrap_err();
+    assert!(e.to_string().contains("step_lift_m"), "{e}");
+}
+
+#[test]
+fn standing_support_is_all_six_legs_with_a_wide_margin() {
+    let g = standing();
+    let s = g.support();
+    assert_eq!((s.legs, s.left, s.right), (6, 3, 3));
+    // Hexagon (±0.3, ∓0.65), (±0.45, 0): nearest edges to the centre are the
+    // front and rear ones at |z| = 0.65 and the slanted sides at
+    // |(0.45·0.65)| / hypot(0.15, 0.65) = 0.439 m; the CoM is near the origin.
+    let slanted = 0.45 * 0.65 / 0.15f64.hypot(0.65);
+    assert!((s.margin_m - slanted).abs() < 0.01, "{}", s.margin_m);
+}

@@ -1,0 +1,109 @@
+//! The per-cycle path allocates nothing: a counting global allocator around
+//! every `Gait::step` of a stand-up, a walk onto a 0.2 m brick (back-offs,
+//! body raises, height regulation), a turn and a sit-down.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use common::{Brick, Plant, Terrain};
+use octopus_gait::{Gait, GaitCommand, GaitConfig, GaitState};
+use octopus_robot::RobotDescription;
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn gait_step_never_allocates() {
+    // The counter works: a box while counting is seen.
+    COUNTING.store(true, Ordering::SeqCst);
+    let probe = std::hint::black_box(Box::new(7u64));
+    COUNTING.store(false, Ordering::SeqCst);
+    assert_eq!(*probe, 7);
+    assert_eq!(ALLOCATIONS.swap(0, Ordering::SeqCst), 1);
+    let robot = RobotDescription::octopus3();
+    let terrain = Terrain {
+        bricks: vec![Brick::new(0.15, 0.7, -0.85, -3.0, 0.2)],
+        ..Terrain::default()
+    };
+    let mut plant = Plant::at_home(&robot, terrain, 20, common::BELLY_Y_M);
+    let mut gait = Gait::new(&robot, GaitConfig::default()).unwrap();
+    let mut cycles = 0u64;
+    let mut run = |gait: &mut Gait, plant: &mut Plant, cmd: Option<GaitCommand>| {
+        if let Some(cmd) = cmd {
+            gait.command(cmd).unwrap();
+        }
+        loop {
+            let inputs = plant.inputs();
+            COUNTING.store(true, Ordering::SeqCst);
+            let out = gait.step(&inputs);
+            COUNTING.store(false, Ordering::SeqCst);
+            cycles += 1;
+            plant.apply(out.legs.map(|l| l.target_m));
+            if cmd.is_none()
+                || matches!(
+                    out.state,
+                    GaitState::Standing | GaitState::Home | GaitState::Halted
+                )
+            {
+                return out;
+            }
+        }
+    };
+    run(&mut gait, &mut plant, None);
+    run(&mut gait, &mut plant, Some(GaitCommand::StandUp));
+    let out = run(
+        &mut gait,
+        &mut plant,
+        Some(GaitCommand::Walk {
+            steps: 4,
+            step_m: 0.1,
+            heading_rad: 0.0,
+        }),
+    );
+    assert_eq!((out.state, out.last_fault), (GaitState::Standing, None));
+    let out = run(
+        &mut gait,
+        &mut plant,
+        Some(GaitCommand::Turn { angle_rad: 0.3 }),
+    );
+    assert_eq!(out.state, GaitState::Standing);
+    let out = run(&mut gait, &mut plant, Some(GaitCommand::SitDown));
+    assert_eq!(out.state, GaitState::Home);
+    assert!(cycles > 50_000, "{cycles}");
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "allocations in {cycles} cycles"
+    );
+}
