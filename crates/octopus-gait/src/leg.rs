@@ -462,3 +462,6 @@ impl LegMachine {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
