@@ -11,6 +11,11 @@ pub struct GaitConfig {
     /// Swing moves (up, forward, down): paper 0.05 m/s. Accelerations are
     /// not published; 0.25 m/s² reaches the speed in 0.2 s over 5 mm.
     pub swing: MotionLimits,
+    /// The down move of a swing, which ends at touchdown: paper 0.05 m/s.
+    /// Kept separate from `swing` because the foot keeps moving for the
+    /// detector's delay after real contact: 20 ms at 0.05 m/s is 1 mm of
+    /// preload; the deceleration does not matter (touchdown freezes the target).
+    pub descent: MotionLimits,
     /// Recovery moves (back-off on an obstacle): paper 0.2 m/s; assumed
     /// 1.0 m/s² (0.2 s, 20 mm to full speed).
     pub recovery: MotionLimits,
@@ -69,6 +74,11 @@ impl Default for GaitConfig {
     fn default() -> Self {
         GaitConfig {
             swing: MotionLimits {
+                speed_m_s: 0.05,
+                accel_m_s2: 0.25,
+                decel_m_s2: 0.25,
+            },
+            descent: MotionLimits {
                 speed_m_s: 0.05,
                 accel_m_s2: 0.25,
                 decel_m_s2: 0.25,
@@ -160,6 +170,7 @@ impl GaitConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         for (name, l) in [
             ("swing", &self.swing),
+            ("descent", &self.descent),
             ("recovery", &self.recovery),
             ("body", &self.body),
         ] {

@@ -177,6 +177,11 @@ pub struct LegOutput {
     pub phase: LegPhase,
     /// Back-offs in the current swing.
     pub retries: u8,
+    /// Unit horizontal direction of the swing (B), zero when not swinging.
+    /// The paper detects obstacles by the force along body z because it walks
+    /// forward; for sideways steps and turns the detector should watch the
+    /// force opposing this direction instead.
+    pub swing_dir: Vec3,
     /// What happened to the leg this cycle, if anything.
     pub event: Option<LegEvent>,
 }
@@ -716,6 +721,7 @@ impl Gait {
                 target_m: self.legs[i].target_m(),
                 phase: self.legs[i].phase(),
                 retries: self.legs[i].retries(),
+                swing_dir: self.legs[i].swing_dir(),
                 event: self.leg_events[i],
             }),
             state: self.state(),
@@ -989,9 +995,13 @@ impl Gait {
             }
         }
         let Some(mut hi) = found else {
-            self.halt(HaltReason::BodyMoveOutOfWorkspace {
+            // Every foot is down: stand where we are and say why.
+            let reason = HaltReason::BodyMoveOutOfWorkspace {
                 leg: first_err as u8 + 1,
-            });
+            };
+            self.mode = Mode::Standing;
+            self.last_fault = Some(reason);
+            self.event = Some(GaitEvent::Aborted(reason));
             return;
         };
         if hi > 0.0 {

@@ -225,6 +225,15 @@ impl LegMachine {
         self.target_m
     }
 
+    /// Unit horizontal direction of the current swing; zero when not swinging.
+    pub(crate) fn swing_dir(&self) -> Vec3 {
+        if self.phase.is_swinging() {
+            self.dir
+        } else {
+            Vec3::zeros()
+        }
+    }
+
     pub(crate) fn retries(&self) -> u8 {
         self.retries
     }
@@ -303,7 +312,7 @@ impl LegMachine {
         let from = self.target_m;
         let to = Vec3::new(from.x, -SEARCH_DEPTH_M, from.z);
         let end = ws.farthest_along(self.index, &from, &to, HeightLimit::Enforced);
-        self.seg = Segment::new(from, end, &cfg.swing);
+        self.seg = Segment::new(from, end, &cfg.descent);
         self.ground_gate = FlagGate::default();
         self.obstacle_gate = FlagGate::default();
         self.wait_s = 0.0;

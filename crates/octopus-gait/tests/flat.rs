@@ -204,3 +204,50 @@ fn sit_down_returns_home() {
     }
     assert!(sim.metrics.max_target_violation.is_none());
 }
+
+/// Walking speed on flat ground for a few settings. Run with
+/// `--ignored --nocapture`; the numbers go in the report.
+#[test]
+#[ignore]
+fn report_walking_speed() {
+    use octopus_gait::{GaitConfig, MotionLimits};
+    let fast = MotionLimits {
+        speed_m_s: 0.2,
+        accel_m_s2: 1.0,
+        decel_m_s2: 1.0,
+    };
+    let cases = [
+        ("paper speeds, 0.10 m steps", GaitConfig::default(), 0.1),
+        ("paper speeds, 0.15 m steps", GaitConfig::default(), 0.15),
+        (
+            "0.2 m/s swing (up, forward) and body, 0.05 m/s descent, 0.15 m steps",
+            GaitConfig {
+                swing: fast,
+                body: fast,
+                ..GaitConfig::default()
+            },
+            0.15,
+        ),
+    ];
+    for (name, cfg, step) in cases {
+        let mut sim = Sim::with_config(Terrain::default(), 20, cfg);
+        sim.stand_up();
+        let (c0, z0) = (sim.metrics.cycles, sim.plant.body_pos_m.z);
+        let out = sim.run(
+            GaitCommand::Walk {
+                steps: 10,
+                step_m: step,
+                heading_rad: 0.0,
+            },
+            600.0,
+        );
+        let t = (sim.metrics.cycles - c0) as f64 * common::DT_S;
+        let d = z0 - sim.plant.body_pos_m.z;
+        eprintln!(
+            "{name}: {:?}, {d:.3} m in {t:.1} s = {:.4} m/s, min margin {:.3} m",
+            out.state,
+            d / t,
+            sim.metrics.min_true_margin_m
+        );
+    }
+}

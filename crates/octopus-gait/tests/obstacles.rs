@@ -294,3 +294,33 @@ fn random_obstacles_up_to_20cm_on_20_seeds() {
     assert!(max_height > 0.15);
     assert!(blocks > 20, "the obstacles must actually be hit");
 }
+
+/// Reports the highest single brick (from flat ground, under the right
+/// legs) the right front leg steps onto. Run with `--ignored --nocapture`.
+#[test]
+#[ignore]
+fn report_highest_brick() {
+    let mut best = 0.0;
+    for cm in (20..=40).step_by(2) {
+        let h = f64::from(cm) / 100.0;
+        let b = right_brick(-0.85, 2.0, h);
+        let mut sim = Sim::new(
+            Terrain {
+                bricks: vec![b],
+                ..Terrain::default()
+            },
+            20,
+        );
+        sim.stand_up();
+        let out = walk(&mut sim, 4);
+        let ok = out.last_fault.is_none() && on_top(&sim, RF, &b);
+        eprintln!(
+            "brick {h:.2} m: {:?} {:?}, RF on top {ok}, body y {:.3}",
+            out.state, out.last_fault, sim.plant.body_pos_m.y
+        );
+        if ok {
+            best = h;
+        }
+    }
+    eprintln!("highest brick stepped onto: {best:.2} m");
+}
