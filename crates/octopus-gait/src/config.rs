@@ -51,10 +51,11 @@ pub struct GaitConfig {
     pub min_foot_lateral_m: f64,
     /// Every actuator stays this far inside its stroke (0.005 m).
     pub stroke_margin_m: f64,
-    /// Default body advance per step (0.1 m; a swinging foot moves twice that).
+    /// Body advance per step an operator client uses when none is given
+    /// (0.1 m; a swinging foot moves up to twice that). Not used by the gait.
     pub default_step_m: f64,
-    /// Default turn per step for in-place turns (10°, in radians).
-    pub default_turn_step_rad: f64,
+    /// In-place turns are split into steps of at most this (10°, in radians).
+    pub max_turn_step_rad: f64,
     /// How late a contact flag may be (0.1 s; the detector's FIR filter lags
     /// about 20 ms). A descent that reaches the bottom of the workspace waits
     /// this long before reporting "no ground", and a flag still set from the
@@ -113,7 +114,7 @@ impl Default for GaitConfig {
             min_foot_lateral_m: 0.15,
             stroke_margin_m: 0.005,
             default_step_m: 0.1,
-            default_turn_step_rad: 10f64.to_radians(),
+            max_turn_step_rad: 10f64.to_radians(),
             detection_latency_s: 0.1,
             min_stability_margin_m: 0.05,
             transit_drop_m: 0.03,
@@ -209,7 +210,7 @@ impl GaitConfig {
         non_negative("stroke_margin_m", self.stroke_margin_m)?;
         non_negative("min_foot_lateral_m", self.min_foot_lateral_m)?;
         positive("default_step_m", self.default_step_m)?;
-        positive("default_turn_step_rad", self.default_turn_step_rad)?;
+        positive("max_turn_step_rad", self.max_turn_step_rad)?;
         positive("detection_latency_s", self.detection_latency_s)?;
         non_negative("min_stability_margin_m", self.min_stability_margin_m)?;
         positive("transit_drop_m", self.transit_drop_m)?;

@@ -47,7 +47,7 @@ pub enum GaitCommand {
         heading_rad: f64,
     },
     /// Turn in place by `angle_rad` (positive left, counter-clockwise seen
-    /// from above), in steps of at most `default_turn_step_rad`.
+    /// from above), in steps of at most `max_turn_step_rad`.
     Turn {
         /// Total angle (rad), non-zero.
         angle_rad: f64,
@@ -461,7 +461,7 @@ impl Gait {
                 if angle_rad == 0.0 {
                     return Err(GaitError::ZeroAngle);
                 }
-                let n = (angle_rad.abs() / self.cfg.default_turn_step_rad)
+                let n = (angle_rad.abs() / self.cfg.max_turn_step_rad)
                     .ceil()
                     .max(1.0);
                 let motion = |a: f64| Motion {
