@@ -8,7 +8,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use common::{Brick, Plant, Terrain};
-use octopus_gait::{Gait, GaitCommand, GaitConfig, GaitState};
+use octopus_gait::{Gait, GaitCommand, GaitConfig, GaitEvent, GaitState, LegEvent};
 use octopus_robot::RobotDescription;
 
 struct Counting;
@@ -59,6 +59,7 @@ fn gait_step_never_allocates() {
     let mut plant = Plant::at_home(&robot, terrain, 20, common::BELLY_Y_M);
     let mut gait = Gait::new(&robot, GaitConfig::default()).unwrap();
     let mut cycles = 0u64;
+    let (mut blocked, mut raised) = (0u32, 0u32);
     let mut run = |gait: &mut Gait, plant: &mut Plant, cmd: Option<GaitCommand>| {
         if let Some(cmd) = cmd {
             gait.command(cmd).unwrap();
@@ -69,6 +70,12 @@ fn gait_step_never_allocates() {
             let out = gait.step(&inputs);
             COUNTING.store(false, Ordering::SeqCst);
             cycles += 1;
+            blocked += out
+                .legs
+                .iter()
+                .filter(|l| matches!(l.event, Some(LegEvent::Blocked { .. })))
+                .count() as u32;
+            raised += u32::from(matches!(out.event, Some(GaitEvent::BodyRaised { .. })));
             plant.apply(out.legs.map(|l| l.target_m));
             if cmd.is_none()
                 || matches!(
@@ -101,6 +108,11 @@ fn gait_step_never_allocates() {
     let out = run(&mut gait, &mut plant, Some(GaitCommand::SitDown));
     assert_eq!(out.state, GaitState::Home);
     assert!(cycles > 50_000, "{cycles}");
+    // The adaptive paths ran too.
+    assert!(
+        blocked >= 2 && raised >= 1,
+        "blocked {blocked}, raised {raised}"
+    );
     assert_eq!(
         ALLOCATIONS.load(Ordering::SeqCst),
         0,
