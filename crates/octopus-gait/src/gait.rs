@@ -20,7 +20,7 @@ use crate::workspace::{HeightLimit, Workspace};
 
 /// Bisection steps when shrinking a body height change to what the
 /// workspace allows.
-const HEIGHT_BISECTIONS: u32 = 12;
+const HEIGHT_BISECTIONS: u32 = 8;
 /// Candidate body heights tried between the preferred and the lowest.
 const HEIGHT_SAMPLES: u32 = 10;
 /// A body raise below this is none (m).

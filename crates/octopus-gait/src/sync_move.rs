@@ -111,23 +111,30 @@ impl SyncMove {
         reserve_m: f64,
         near_home: bool,
     ) -> Result<(), usize> {
+        let admits = |i: usize, p: &Vec3| {
+            if near_home {
+                ws.lengths_with_margin(i, p, height, -HOME_TOLERANCE_M)
+                    .is_some()
+            } else {
+                ws.admits(i, p, height)
+            }
+        };
+        // Ends first (with the reserve): a move that fails usually fails
+        // there, and the height search tries many that do.
         for i in (0..LEG_COUNT).filter(|&i| self.mask[i]) {
-            for k in 0..=CHECK_SAMPLES {
+            let end = self.at(i, 1.0);
+            if !admits(i, &end)
+                || (reserve_m > 0.0 && !admits(i, &(end - Vec3::new(0.0, reserve_m, 0.0))))
+            {
+                return Err(i);
+            }
+        }
+        for i in (0..LEG_COUNT).filter(|&i| self.mask[i]) {
+            for k in 0..CHECK_SAMPLES {
                 let s = f64::from(k) / f64::from(CHECK_SAMPLES);
-                let p = self.at(i, s);
-                let ok = if near_home {
-                    ws.lengths_with_margin(i, &p, height, -HOME_TOLERANCE_M)
-                        .is_some()
-                } else {
-                    ws.admits(i, &p, height)
-                };
-                if !ok {
+                if !admits(i, &self.at(i, s)) {
                     return Err(i);
                 }
-            }
-            let end = self.at(i, 1.0) - Vec3::new(0.0, reserve_m, 0.0);
-            if reserve_m > 0.0 && !ws.admits(i, &end, height) {
-                return Err(i);
             }
         }
         Ok(())
