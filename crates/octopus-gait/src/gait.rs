@@ -307,6 +307,8 @@ pub struct Gait {
     last_fault: Option<HaltReason>,
     event: Option<GaitEvent>,
     leg_events: [Option<LegEvent>; LEG_COUNT],
+    /// How long each supporting foot's touchdown flag has been off (s).
+    contact_lost_s: [f64; LEG_COUNT],
 }
 
 impl Gait {
@@ -327,6 +329,7 @@ impl Gait {
             last_fault: None,
             event: None,
             leg_events: [None; LEG_COUNT],
+            contact_lost_s: [0.0; LEG_COUNT],
         })
     }
 
@@ -709,7 +712,7 @@ impl Gait {
         self.event = None;
         self.leg_events = [None; LEG_COUNT];
         let halted = matches!(self.mode, Mode::Halted(_));
-        if !halted && self.check_inputs(inputs) {
+        if !halted && self.check_inputs(inputs) && self.check_support_flags(inputs) {
             self.advance(inputs);
         }
         self.outputs()
@@ -730,6 +733,29 @@ impl Gait {
             steps_done: self.steps_done,
             last_fault: self.last_fault,
         }
+    }
+
+    /// Halts when a supporting foot has had no touchdown flag for longer
+    /// than the detection latency (standing and walking only; the flags are
+    /// meaningless at home and while standing up or sitting down).
+    fn check_support_flags(&mut self, inputs: &GaitInputs) -> bool {
+        if !matches!(self.mode, Mode::Standing | Mode::Walk(..)) {
+            self.contact_lost_s = [0.0; LEG_COUNT];
+            return true;
+        }
+        for i in 0..LEG_COUNT {
+            let supporting = self.legs[i].phase() == LegPhase::Stance;
+            if supporting && !inputs.legs[i].ground_contact {
+                self.contact_lost_s[i] += inputs.dt_s;
+            } else {
+                self.contact_lost_s[i] = 0.0;
+            }
+            if self.contact_lost_s[i] > self.cfg.detection_latency_s {
+                self.halt(HaltReason::SupportLost { leg: i as u8 + 1 });
+                return false;
+            }
+        }
+        true
     }
 
     fn advance(&mut self, inputs: &GaitInputs) {

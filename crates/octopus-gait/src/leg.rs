@@ -103,6 +103,13 @@ pub enum HaltReason {
         /// Limit (m).
         limit_m: f64,
     },
+    /// A supporting foot's touchdown flag stayed off longer than the
+    /// detection latency: the ground under it gave way or the foot slipped off.
+    #[error("leg {leg}: supporting foot lost ground contact")]
+    SupportLost {
+        /// Leg number 1–6.
+        leg: u8,
+    },
     /// A measured foot position was NaN or infinite.
     #[error("leg {leg}: measured foot position is not finite")]
     NonFiniteInput {

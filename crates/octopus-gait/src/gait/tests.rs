@@ -224,3 +224,30 @@ fn standing_support_is_all_six_legs_with_a_wide_margin() {
     let slanted = 0.45 * 0.65 / 0.15f64.hypot(0.65);
     assert!((s.margin_m - slanted).abs() < 0.01, "{}", s.margin_m);
 }
+
+#[test]
+fn a_supporting_foot_that_loses_contact_halts_the_gait() {
+    let mut g = standing();
+    let mut inp = GaitInputs {
+        dt_s: 0.001,
+        legs: std::array::from_fn(|i| LegInput {
+            foot_m: g.legs[i].target_m(),
+            ground_contact: true,
+            obstacle_contact: false,
+        }),
+    };
+    // A flicker shorter than the detection latency is tolerated.
+    inp.legs[4].ground_contact = false;
+    for _ in 0..50 {
+        assert_eq!(g.step(&inp).state, GaitState::Standing);
+    }
+    inp.legs[4].ground_contact = true;
+    g.step(&inp);
+    inp.legs[4].ground_contact = false;
+    let mut out = g.step(&inp);
+    for _ in 0..200 {
+        out = g.step(&inp);
+    }
+    assert_eq!(out.state, GaitState::Halted);
+    assert_eq!(out.last_fault, Some(HaltReason::SupportLost { leg: 5 }));
+}
