@@ -11,6 +11,11 @@ pub struct GaitConfig {
     /// Swing moves (up, forward, down): paper 0.05 m/s. Accelerations are
     /// not published; 0.25 m/s² reaches the speed in 0.2 s over 5 mm.
     pub swing: MotionLimits,
+    /// The down move of a swing, which ends at touchdown: paper 0.05 m/s.
+    /// Kept separate from `swing` because the foot keeps moving for the
+    /// detector's delay after real contact: 20 ms at 0.05 m/s is 1 mm of
+    /// preload; the deceleration does not matter (touchdown freezes the target).
+    pub descent: MotionLimits,
     /// Recovery moves (back-off on an obstacle): paper 0.2 m/s; assumed
     /// 1.0 m/s² (0.2 s, 20 mm to full speed).
     pub recovery: MotionLimits,
@@ -41,12 +46,16 @@ pub struct GaitConfig {
     /// Stance feet keep this reserve above the bottom of their workspace so
     /// that a step down can still be found (0.03 m).
     pub depth_reserve_m: f64,
+    /// Every foot stays at least this far out on its own side of the body
+    /// (|x| in B; assumed 0.15 m, so left and right feet never cross).
+    pub min_foot_lateral_m: f64,
     /// Every actuator stays this far inside its stroke (0.005 m).
     pub stroke_margin_m: f64,
-    /// Default body advance per step (0.1 m; a swinging foot moves twice that).
+    /// Body advance per step an operator client uses when none is given
+    /// (0.1 m; a swinging foot moves up to twice that). Not used by the gait.
     pub default_step_m: f64,
-    /// Default turn per step for in-place turns (10°, in radians).
-    pub default_turn_step_rad: f64,
+    /// In-place turns are split into steps of at most this (10°, in radians).
+    pub max_turn_step_rad: f64,
     /// How late a contact flag may be (0.1 s; the detector's FIR filter lags
     /// about 20 ms). A descent that reaches the bottom of the workspace waits
     /// this long before reporting "no ground", and a flag still set from the
@@ -66,6 +75,11 @@ impl Default for GaitConfig {
     fn default() -> Self {
         GaitConfig {
             swing: MotionLimits {
+                speed_m_s: 0.05,
+                accel_m_s2: 0.25,
+                decel_m_s2: 0.25,
+            },
+            descent: MotionLimits {
                 speed_m_s: 0.05,
                 accel_m_s2: 0.25,
                 decel_m_s2: 0.25,
@@ -97,9 +111,10 @@ impl Default for GaitConfig {
             max_retries: 6,
             body_raise_m: 0.08,
             depth_reserve_m: 0.03,
+            min_foot_lateral_m: 0.15,
             stroke_margin_m: 0.005,
             default_step_m: 0.1,
-            default_turn_step_rad: 10f64.to_radians(),
+            max_turn_step_rad: 10f64.to_radians(),
             detection_latency_s: 0.1,
             min_stability_margin_m: 0.05,
             transit_drop_m: 0.03,
@@ -156,6 +171,7 @@ impl GaitConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         for (name, l) in [
             ("swing", &self.swing),
+            ("descent", &self.descent),
             ("recovery", &self.recovery),
             ("body", &self.body),
         ] {
@@ -192,8 +208,9 @@ impl GaitConfig {
         non_negative("body_raise_m", self.body_raise_m)?;
         non_negative("depth_reserve_m", self.depth_reserve_m)?;
         non_negative("stroke_margin_m", self.stroke_margin_m)?;
+        non_negative("min_foot_lateral_m", self.min_foot_lateral_m)?;
         positive("default_step_m", self.default_step_m)?;
-        positive("default_turn_step_rad", self.default_turn_step_rad)?;
+        positive("max_turn_step_rad", self.max_turn_step_rad)?;
         positive("detection_latency_s", self.detection_latency_s)?;
         non_negative("min_stability_margin_m", self.min_stability_margin_m)?;
         positive("transit_drop_m", self.transit_drop_m)?;

@@ -20,7 +20,7 @@ use crate::workspace::{HeightLimit, Workspace};
 
 /// Bisection steps when shrinking a body height change to what the
 /// workspace allows.
-const HEIGHT_BISECTIONS: u32 = 12;
+const HEIGHT_BISECTIONS: u32 = 8;
 /// Candidate body heights tried between the preferred and the lowest.
 const HEIGHT_SAMPLES: u32 = 10;
 /// A body raise below this is none (m).
@@ -47,7 +47,7 @@ pub enum GaitCommand {
         heading_rad: f64,
     },
     /// Turn in place by `angle_rad` (positive left, counter-clockwise seen
-    /// from above), in steps of at most `default_turn_step_rad`.
+    /// from above), in steps of at most `max_turn_step_rad`.
     Turn {
         /// Total angle (rad), non-zero.
         angle_rad: f64,
@@ -177,6 +177,11 @@ pub struct LegOutput {
     pub phase: LegPhase,
     /// Back-offs in the current swing.
     pub retries: u8,
+    /// Unit horizontal direction of the swing (B), zero when not swinging.
+    /// The paper detects obstacles by the force along body z because it walks
+    /// forward; for sideways steps and turns the detector should watch the
+    /// force opposing this direction instead.
+    pub swing_dir: Vec3,
     /// What happened to the leg this cycle, if anything.
     pub event: Option<LegEvent>,
 }
@@ -302,6 +307,8 @@ pub struct Gait {
     last_fault: Option<HaltReason>,
     event: Option<GaitEvent>,
     leg_events: [Option<LegEvent>; LEG_COUNT],
+    /// How long each supporting foot's touchdown flag has been off (s).
+    contact_lost_s: [f64; LEG_COUNT],
 }
 
 impl Gait {
@@ -322,6 +329,7 @@ impl Gait {
             last_fault: None,
             event: None,
             leg_events: [None; LEG_COUNT],
+            contact_lost_s: [0.0; LEG_COUNT],
         })
     }
 
@@ -456,7 +464,7 @@ impl Gait {
                 if angle_rad == 0.0 {
                     return Err(GaitError::ZeroAngle);
                 }
-                let n = (angle_rad.abs() / self.cfg.default_turn_step_rad)
+                let n = (angle_rad.abs() / self.cfg.max_turn_step_rad)
                     .ceil()
                     .max(1.0);
                 let motion = |a: f64| Motion {
@@ -704,7 +712,7 @@ impl Gait {
         self.event = None;
         self.leg_events = [None; LEG_COUNT];
         let halted = matches!(self.mode, Mode::Halted(_));
-        if !halted && self.check_inputs(inputs) {
+        if !halted && self.check_inputs(inputs) && self.check_support_flags(inputs) {
             self.advance(inputs);
         }
         self.outputs()
@@ -716,6 +724,7 @@ impl Gait {
                 target_m: self.legs[i].target_m(),
                 phase: self.legs[i].phase(),
                 retries: self.legs[i].retries(),
+                swing_dir: self.legs[i].swing_dir(),
                 event: self.leg_events[i],
             }),
             state: self.state(),
@@ -724,6 +733,29 @@ impl Gait {
             steps_done: self.steps_done,
             last_fault: self.last_fault,
         }
+    }
+
+    /// Halts when a supporting foot has had no touchdown flag for longer
+    /// than the detection latency (standing and walking only; the flags are
+    /// meaningless at home and while standing up or sitting down).
+    fn check_support_flags(&mut self, inputs: &GaitInputs) -> bool {
+        if !matches!(self.mode, Mode::Standing | Mode::Walk(..)) {
+            self.contact_lost_s = [0.0; LEG_COUNT];
+            return true;
+        }
+        for i in 0..LEG_COUNT {
+            let supporting = self.legs[i].phase() == LegPhase::Stance;
+            if supporting && !inputs.legs[i].ground_contact {
+                self.contact_lost_s[i] += inputs.dt_s;
+            } else {
+                self.contact_lost_s[i] = 0.0;
+            }
+            if self.contact_lost_s[i] > self.cfg.detection_latency_s {
+                self.halt(HaltReason::SupportLost { leg: i as u8 + 1 });
+                return false;
+            }
+        }
+        true
     }
 
     fn advance(&mut self, inputs: &GaitInputs) {
@@ -989,9 +1021,13 @@ impl Gait {
             }
         }
         let Some(mut hi) = found else {
-            self.halt(HaltReason::BodyMoveOutOfWorkspace {
+            // Every foot is down: stand where we are and say why.
+            let reason = HaltReason::BodyMoveOutOfWorkspace {
                 leg: first_err as u8 + 1,
-            });
+            };
+            self.mode = Mode::Standing;
+            self.last_fault = Some(reason);
+            self.event = Some(GaitEvent::Aborted(reason));
             return;
         };
         if hi > 0.0 {
@@ -1015,3 +1051,6 @@ enum MotionProblem {
     Leg(usize),
     Unstable(f64),
 }
+
+#[cfg(test)]
+mod tests;

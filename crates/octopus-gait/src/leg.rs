@@ -103,6 +103,13 @@ pub enum HaltReason {
         /// Limit (m).
         limit_m: f64,
     },
+    /// A supporting foot's touchdown flag stayed off longer than the
+    /// detection latency: the ground under it gave way or the foot slipped off.
+    #[error("leg {leg}: supporting foot lost ground contact")]
+    SupportLost {
+        /// Leg number 1–6.
+        leg: u8,
+    },
     /// A measured foot position was NaN or infinite.
     #[error("leg {leg}: measured foot position is not finite")]
     NonFiniteInput {
@@ -225,6 +232,15 @@ impl LegMachine {
         self.target_m
     }
 
+    /// Unit horizontal direction of the current swing; zero when not swinging.
+    pub(crate) fn swing_dir(&self) -> Vec3 {
+        if self.phase.is_swinging() {
+            self.dir
+        } else {
+            Vec3::zeros()
+        }
+    }
+
     pub(crate) fn retries(&self) -> u8 {
         self.retries
     }
@@ -303,7 +319,7 @@ impl LegMachine {
         let from = self.target_m;
         let to = Vec3::new(from.x, -SEARCH_DEPTH_M, from.z);
         let end = ws.farthest_along(self.index, &from, &to, HeightLimit::Enforced);
-        self.seg = Segment::new(from, end, &cfg.swing);
+        self.seg = Segment::new(from, end, &cfg.descent);
         self.ground_gate = FlagGate::default();
         self.obstacle_gate = FlagGate::default();
         self.wait_s = 0.0;
@@ -462,3 +478,6 @@ impl LegMachine {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
