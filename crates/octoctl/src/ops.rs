@@ -145,6 +145,9 @@ fn print_reply(r: &Reply, json: bool, out: &mut impl Write) -> Result<()> {
                 d["motion"].as_str().unwrap_or("-"),
                 d["fault"].as_str().unwrap_or("none"),
             )?;
+            if let Some(h) = d["gait_halt"].as_str() {
+                writeln!(out, "  gait stopped: {h}")?;
+            }
             if let Some(legs) = d["legs"].as_array() {
                 let f = d["force_y_n"].as_array();
                 for (i, l) in legs.iter().enumerate() {

@@ -23,6 +23,9 @@ use crate::link::{ControlCommand, Refusal, Snapshot};
 pub const STROKE_MARGIN_M: f64 = 0.001;
 /// Cycles the drives get to reach operation enabled.
 pub const ENABLE_TIMEOUT_CYCLES: u64 = 2000;
+/// Cycles after enabling before motion is accepted: the servos pick up the
+/// load and the force filters settle, then the contact state is preset.
+pub const SETTLE_CYCLES: u64 = 300;
 /// Consecutive failed bus cycles tolerated before the bus counts as faulted.
 pub const BUS_FAULT_BUDGET: u32 = 10;
 
@@ -131,11 +134,16 @@ pub struct Controller {
     phases: [LegPhase; LEG_COUNT],
     gait_state: GaitState,
     steps_done: u32,
+    gait_halt: Option<octopus_gait::HaltReason>,
     motion: Option<&'static str>,
     bus_failures: u32,
     force_y_n: [f64; LEG_COUNT],
-    /// Pending gait command to give once enabled (e.g. "stop" on shutdown).
+    /// Shutdown requested: finish the motion, then disable.
     deferred_stop: bool,
+    /// Cycle at which the drives reached operation enabled.
+    enabled_at: u64,
+    /// The detector's contact state still has to be preset from the load.
+    contact_preset_pending: bool,
 }
 
 /// Why the controller could not be built.
@@ -183,10 +191,13 @@ impl Controller {
             phases: [LegPhase::Held; LEG_COUNT],
             gait_state: GaitState::Home,
             steps_done: 0,
+            gait_halt: None,
             motion: None,
             bus_failures: 0,
             force_y_n: [0.0; LEG_COUNT],
             deferred_stop: false,
+            enabled_at: 0,
+            contact_preset_pending: false,
         })
     }
 
@@ -217,6 +228,7 @@ impl Controller {
         match self.mode {
             Mode::Disabled => "disabled",
             Mode::Enabling { .. } => "enabling",
+            Mode::Enabled if self.contact_preset_pending => "settling",
             Mode::Enabled => gait_state_name(self.gait_state),
             Mode::Disabling => "disabling",
             Mode::Fault => "fault",
@@ -234,6 +246,10 @@ impl Controller {
     fn gait_command(&mut self, cmd: GaitCommand, name: &'static str) -> Result<(), Refusal> {
         if self.mode != Mode::Enabled {
             return self.refuse("the drives are not enabled (send enable first)");
+        }
+        if self.contact_preset_pending {
+            return self
+                .refuse("the drives are settling after enable; wait for mode home/standing");
         }
         match self.gait.command(cmd) {
             Ok(()) => {
@@ -485,6 +501,8 @@ impl Controller {
                 if all {
                     self.mode = Mode::Enabled;
                     self.gait_state = self.gait.state();
+                    self.enabled_at = self.cycle;
+                    self.contact_preset_pending = true;
                     rec.push_event(EventRecord {
                         leg: 0,
                         kind: "enabled",
@@ -511,6 +529,26 @@ impl Controller {
             }
             Mode::Enabled => {
                 control = ControlWord::ENABLE_OPERATION;
+                if self.contact_preset_pending && self.cycle >= self.enabled_at + SETTLE_CYCLES {
+                    // No IMU and no foot sensors: the robot is taken to rest on
+                    // the feet that carry load (the paper's start assumption).
+                    // A foot above the touchdown release threshold starts in
+                    // contact, without an event.
+                    self.contact_preset_pending = false;
+                    let off = self.estimation.estimator.config().contact.touchdown_off_n;
+                    for leg in 0..LEG_COUNT {
+                        if self.force_y_n[leg] > off {
+                            let mut st = self.estimation.detector.state(leg);
+                            st.touchdown = true;
+                            self.estimation.detector.set_state(leg, st);
+                        }
+                    }
+                    rec.push_event(EventRecord {
+                        leg: 0,
+                        kind: "contact_preset",
+                        value: 0.0,
+                    });
+                }
                 if self.deferred_stop {
                     match self.gait_state {
                         GaitState::Walking | GaitState::Turning => {
@@ -535,6 +573,7 @@ impl Controller {
                     let g = self.gait.step(&inputs);
                     self.gait_state = g.state;
                     self.steps_done = g.steps_done;
+                    self.gait_halt = g.last_fault;
                     for (i, l) in g.legs.iter().enumerate() {
                         // The obstacle pushes a swinging foot back against its
                         // horizontal motion: aim the detector at that direction.
@@ -664,6 +703,7 @@ impl Controller {
             fault: self.fault.map(|f| f.cause),
             fault_where: self.fault.and_then(|f| f.location),
             steps_done: self.steps_done,
+            gait_halt: self.gait_halt,
             force_y_n: self.force_y_n,
             body_position_m,
             finished: false,

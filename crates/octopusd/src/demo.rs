@@ -173,7 +173,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     println!("- enable the 18 drives (CiA 402)");
     call(&mut client, Request::Enable)?;
     wait_for(&mut client, "enable", 10.0, |s| {
-        !mode_is(s, "enabling") && !mode_is(s, "disabled")
+        mode_is(s, "home") || mode_is(s, "standing")
     })?;
     println!("- stand up");
     call(&mut client, Request::Stand)?;

@@ -87,6 +87,8 @@ pub struct Snapshot {
     pub fault_where: Option<u8>,
     /// Steps completed in the current walk.
     pub steps_done: u32,
+    /// Why the gait last aborted or halted, kept until the next command.
+    pub gait_halt: Option<octopus_gait::HaltReason>,
     /// Estimated vertical force per foot (N).
     pub force_y_n: [f64; 6],
     /// True body position (simulation only).

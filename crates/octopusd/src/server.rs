@@ -235,6 +235,7 @@ pub fn snapshot_json(s: &Snapshot, shared: &Shared) -> serde_json::Value {
     };
     let mut v = serde_json::to_value(status).expect("status serializes");
     v["force_y_n"] = json!(s.force_y_n);
+    v["gait_halt"] = json!(s.gait_halt.map(|h| h.to_string()));
     v
 }
 

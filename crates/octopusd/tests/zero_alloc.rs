@@ -68,7 +68,7 @@ fn ten_thousand_walking_cycles_allocate_nothing() {
         while rx.pop().is_some() {}
     };
     ctl.handle(ControlCommand::Enable).unwrap();
-    for _ in 0..200 {
+    for _ in 0..500 {
         step(&mut ctl, &mut sim);
     }
     ctl.handle(ControlCommand::Stand).unwrap();
