@@ -65,3 +65,12 @@ fn another_seed_changes_only_the_current_noise() {
     assert_eq!(a.0, b.0, "physics does not depend on the noise seed");
     assert_ne!(a.1, b.1, "the measured currents do");
 }
+
+#[test]
+fn sim_robot_can_move_to_another_thread() {
+    fn send<T: Send + 'static>(_: &T) {}
+    let (_, sim) = robot("flat");
+    send(&sim);
+    let handle = std::thread::spawn(move || sim.time_s());
+    assert_eq!(handle.join().unwrap(), 0.0);
+}

@@ -252,3 +252,40 @@ fn standing_on_a_slope_friction_holds_the_robot() {
     // The feet stand at different heights: the front ones higher (forward is -z).
     assert!(t.feet[0].position_world_m.y > t.feet[2].position_world_m.y + 0.2);
 }
+
+#[test]
+fn unreachable_initial_pose_is_an_error_naming_the_axis() {
+    // A 0.4 m block under the right front foot only: that leg cannot shorten
+    // enough to stand on it with the body level.
+    let text = format!(
+        "{}\n[[terrain.boxes]]\nmin_m = [0.2, 0.0, -0.8]\nmax_m = [0.4, 0.4, -0.5]\n",
+        octopus_sim::BUILTIN_SCENARIOS[0].1
+    );
+    let sc = Scenario::from_toml_str(&text, std::path::Path::new("block")).unwrap();
+    let err = SimRobot::new(&octopus_robot::RobotDescription::octopus3(), &sc).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(err, octopus_sim::SimError::InitialPoseOutOfStroke { .. }),
+        "{msg}"
+    );
+    assert!(msg.contains("flat") && msg.contains("leg 4"), "{msg}");
+}
+
+#[test]
+fn a_low_brick_under_one_foot_is_stood_on_from_the_start() {
+    let text = format!(
+        "{}\n[[terrain.boxes]]\nmin_m = [0.2, 0.0, -0.8]\nmax_m = [0.4, 0.06, -0.5]\n",
+        octopus_sim::BUILTIN_SCENARIOS[0].1
+    );
+    let sc = Scenario::from_toml_str(&text, std::path::Path::new("brick")).unwrap();
+    let mut sim = SimRobot::new(&octopus_robot::RobotDescription::octopus3(), &sc).unwrap();
+    let targets = sim.ground_truth().actuator_length_m;
+    let mut h = Holder::new(targets);
+    h.run(&mut sim, 300);
+    let t = sim.ground_truth();
+    assert_eq!(t.feet[3].surface, Some(octopus_sim::Surface::BoxTop(0)));
+    assert!(t.feet.iter().all(|f| f.in_contact));
+    assert!(((t.total_vertical_contact_force_n() - WEIGHT_N) / WEIGHT_N).abs() < 0.01);
+    let r = t.body_pose.rotation.angle();
+    assert!(r < 0.01, "body stays nearly level ({r} rad)");
+}
