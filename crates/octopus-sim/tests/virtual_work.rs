@@ -104,3 +104,35 @@ fn known_force_on_a_lifted_foot_gives_virtual_work_loads() {
 }
 
 const STANDING: [[f64; 3]; 6] = octopus_sim::STANDING_FEET_BODY_M;
+
+#[test]
+fn scenario_external_force_acts_in_its_window_and_the_ground_takes_it() {
+    // A 500 N downward push on foot 2 between 0.2 and 0.4 s: while it acts the
+    // ground carries m*g + 500 N; before and after, m*g.
+    let text = format!(
+        "{}\n[[external_forces]]\nleg = 2\nfrom_s = 0.2\nuntil_s = 0.4\nforce_n = [0.0, -500.0, 0.0]\n",
+        octopus_sim::BUILTIN_SCENARIOS[0].1
+    );
+    let desc = octopus_robot::RobotDescription::octopus3();
+    let sc = octopus_sim::Scenario::from_toml_str(&text, std::path::Path::new("push")).unwrap();
+    let mut sim = octopus_sim::SimRobot::new(&desc, &sc).unwrap();
+    let mut h = Holder::new(standing_targets(&desc));
+    let weight = 270.0 * 9.81;
+    let mut check = |sim: &mut octopus_sim::SimRobot, until_s: f64, extra: f64| {
+        while sim.time_s() < until_s - 1e-9 {
+            h.step(sim);
+        }
+        let t = sim.ground_truth();
+        let f = &t.feet[1];
+        assert_eq!(f.external_force_world_n, Vec3::new(0.0, -extra, 0.0));
+        let fy = t.total_vertical_contact_force_n();
+        assert!(
+            (fy - weight - extra).abs() < 0.01 * weight,
+            "t {} s: {fy} N",
+            t.time_s
+        );
+    };
+    check(&mut sim, 0.19, 0.0);
+    check(&mut sim, 0.39, 500.0);
+    check(&mut sim, 0.7, 0.0);
+}
