@@ -27,10 +27,11 @@
 //! The thigh's rotational inertia enters the actuators for its rotation
 //! relative to the body (J_ω = ∂ω/∂l of the plant's own linkage).
 //!
+//! The body feels the thighs' relative translation and rotation one sub-step
+//! late (the thighs are 60 of 270 kg, so the lagged coupling is stable).
+//!
 //! Simplifications: the actuators do not feel the thigh's rotational inertia
-//! from the body's own angular acceleration, and the body does not feel the
-//! thigh's relative rotation (only its relative translation); the body sees the thighs'
-//! relative acceleration one sub-step late; the foot's spin is ignored at the
+//! from the body's own angular acceleration; the foot's spin is ignored at the
 //! contact point; the current loop is ideal; the motor force law
 //! F = η·Kt·I·2π/S holds in both directions; the universal joint's range
 //! (60°) is assumed; body–terrain contact is not modelled (end stops and
@@ -137,6 +138,12 @@ struct LegWork {
     rot_mass: Mat3,
     /// Its velocity-product load: J_ωᵀ·(I·J̇_ω·l̇ + ω×I·ω) (N).
     rot_bias: Vec3,
+    /// J_ω (body frame) and J̇_ω·l̇, for the thigh's relative angular acceleration.
+    j_omega_b: Mat3,
+    jdot_omega: Vec3,
+    /// Torque the body must supply to the thigh's relative rotation,
+    /// I·α_rel (last sub-step's α_rel) + ω_rel × I·ω_rel (N·m, body frame).
+    rel_torque_b: Vec3,
 }
 
 /// The simulated Octopus III behind [`DriveBus`].
@@ -170,6 +177,7 @@ pub struct SimRobot {
     anchors: Vec<Anchor>,
     thigh_rel_velocity_b: [Vec3; 6],
     thigh_rel_accel_b: [Vec3; 6],
+    thigh_rel_ang_accel_b: [Vec3; 6],
     /// J_com and J_ω of the last two sub-steps, for J̇ (second-order backward
     /// difference; the first-order one pumped energy into a swinging thigh).
     j_com_prev: [[Mat3; 2]; 6],
@@ -265,6 +273,7 @@ impl SimRobot {
             anchors: vec![Anchor::default(); 6 * primitives],
             thigh_rel_velocity_b: [Vec3::zeros(); 6],
             thigh_rel_accel_b: [Vec3::zeros(); 6],
+            thigh_rel_ang_accel_b: [Vec3::zeros(); 6],
             j_com_prev: [[Mat3::zeros(); 2]; 6],
             j_omega_prev: [[Mat3::zeros(); 2]; 6],
             thigh_history: 0,
@@ -566,6 +575,10 @@ impl SimRobot {
                 jdot_ldot,
                 rot_mass,
                 rot_bias,
+                j_omega_b,
+                jdot_omega,
+                rel_torque_b: inertia_b * self.thigh_rel_ang_accel_b[i]
+                    + omega_rel.cross(&(inertia_b * omega_rel)),
             };
         }
         self.thigh_history = (self.thigh_history + 1).min(2);
@@ -628,7 +641,7 @@ impl SimRobot {
             let mut top = rhs.fixed_rows_mut::<3>(0);
             top += lw.force_w;
             let mut bot = rhs.fixed_rows_mut::<3>(3);
-            bot += r_f.cross(&lw.force_w);
+            bot += r_f.cross(&lw.force_w) - r_wb * lw.rel_torque_b;
         }
         let acc = m6
             .cholesky()
@@ -677,6 +690,7 @@ impl SimRobot {
             let thigh_mass = lw.j_com_b.transpose() * lw.j_com_b * self.thigh_mass_kg + lw.rot_mass;
             let ldd = self.leg_actuators(i, &load, &thigh_mass, dt, frac, record);
             self.thigh_rel_accel_b[i] = lw.j_com_b * ldd + lw.jdot_ldot;
+            self.thigh_rel_ang_accel_b[i] = lw.j_omega_b * ldd + lw.jdot_omega;
         }
 
         // 5. Body integration (semi-implicit Euler).
