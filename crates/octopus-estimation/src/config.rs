@@ -70,8 +70,8 @@ pub struct FilterConfig {
     /// did), so the Jacobian is taken at the pose the filtered current belongs
     /// to. Default true.
     pub positions: bool,
-    /// Butterworth −3 dB cutoff (Hz). Default 20 (ramp delay 11.2 ms at 1 kHz,
-    /// −41 dB at 200 Hz).
+    /// Butterworth −3 dB cutoff (Hz). Default 20 (ramp delay 11.7 ms at 1 kHz
+    /// with the aligning half sample, −41 dB at 200 Hz).
     pub butterworth_cutoff_hz: f64,
 }
 
@@ -104,7 +104,9 @@ pub struct CompensationConfig {
     pub leg_inertia: bool,
     /// Below this speed (m/s) the Coulomb term is scaled linearly to zero
     /// (sign(v) replaced by clamp(v / band, −1, 1)): at standstill the static
-    /// friction can be anything in ±F_c, and 0 is the unbiased guess. Default 0.002.
+    /// friction can be anything in ±F_c, and 0 is the unbiased guess. The
+    /// force is filtered afterwards, so chatter from velocity noise averages
+    /// out; a wide band costs accuracy at every start and stop. Default 0.0002.
     pub coulomb_velocity_band_m_s: f64,
 }
 
@@ -131,7 +133,7 @@ impl Default for CompensationConfig {
             viscous_friction: true,
             leg_gravity: true,
             leg_inertia: true,
-            coulomb_velocity_band_m_s: 0.002,
+            coulomb_velocity_band_m_s: 0.0002,
         }
     }
 }

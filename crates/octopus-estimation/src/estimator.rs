@@ -5,9 +5,12 @@
 //!
 //! ```text
 //! screw force  F_s = η·Kt·I·2π/S                                (Eq. 18–19)
-//! contact part f_c = F_s − m_r·a − F_c·clamp(v/v_band, −1, 1) − b·v − f_leg − bias
+//! contact part f_c = F_s − m_r·a − ⟨F_c·clamp(v/v_band, −1, 1)⟩ − b·v − f_leg − bias
 //! foot force   F_L = J_force · f_c,   F_B = R_BL · F_L           (Eq. 13)
 //! ```
+//!
+//! (⟨·⟩: the Coulomb force is computed per raw sample, then filtered like the
+//! current, since it is not linear in v.)
 //!
 //! `f_leg` is what the thigh's weight and inertia ask of the three actuators,
 //! by virtual work with v_c = J_c·l̇ (centre of mass) and ω = J_ω·l̇:
@@ -80,7 +83,8 @@ pub struct ModelTerms {
     pub screw_n: Vec3,
     /// Reflected actuator inertia × acceleration.
     pub actuator_inertia_n: Vec3,
-    /// Coulomb friction (smoothed sign).
+    /// Coulomb friction: F_c·clamp(v/v_band, −1, 1) of the raw velocity,
+    /// then filtered like the current.
     pub coulomb_n: Vec3,
     /// Viscous friction.
     pub viscous_n: Vec3,
@@ -220,6 +224,11 @@ pub(crate) struct LegModel {
 }
 
 impl LegModel {
+    /// Coulomb friction force at velocity `v` (N), the sign smoothed over the band.
+    pub(crate) fn coulomb(&self, v: f64) -> f64 {
+        self.coulomb_n * (v / self.coulomb_band_m_s).clamp(-1.0, 1.0)
+    }
+
     fn new(desc: &RobotDescription, comp: &CompensationConfig) -> Self {
         LegModel {
             force_per_amp_n: desc.drive.screw_force_per_amp_n(),
@@ -281,7 +290,8 @@ pub(crate) fn thigh_jacobians(
 }
 
 /// Model terms for one leg. `i`, `v`, `a` are the leg's filtered current,
-/// velocity and acceleration; `gravity_leg` is g in the leg frame (m/s²).
+/// velocity and acceleration, `coulomb` its filtered Coulomb force;
+/// `gravity_leg` is g in the leg frame (m/s²).
 pub(crate) fn model_terms(
     model: &LegModel,
     thigh: &ThighJacobians,
@@ -289,6 +299,7 @@ pub(crate) fn model_terms(
     i: &Vec3,
     v: &Vec3,
     a: &Vec3,
+    coulomb: &Vec3,
 ) -> ModelTerms {
     let jc = &thigh.linear;
     let jw = &thigh.angular;
@@ -301,7 +312,7 @@ pub(crate) fn model_terms(
     ModelTerms {
         screw_n: i * model.force_per_amp_n,
         actuator_inertia_n: a * model.reflected_inertia_kg,
-        coulomb_n: v.map(|v| model.coulomb_n * (v / model.coulomb_band_m_s).clamp(-1.0, 1.0)),
+        coulomb_n: *coulomb,
         viscous_n: v * model.viscous_n_s_per_m,
         leg_gravity_n: -(jc.transpose() * gravity_leg) * model.thigh_mass_kg,
         leg_inertia_n: (jc.transpose() * com_acc) * model.thigh_mass_kg
@@ -342,9 +353,12 @@ pub struct ForceEstimator {
     current_filter: ChannelFilter,
     velocity_filter: ChannelFilter,
     position_filter: ChannelFilter,
+    coulomb_filter: ChannelFilter,
     seeds: [Option<FkSeed>; LEG_COUNT],
     current_f: [f64; AXIS_COUNT],
     position_f: [f64; AXIS_COUNT],
+    coulomb_raw: [f64; AXIS_COUNT],
+    coulomb_f: [f64; AXIS_COUNT],
     velocity_f: [f64; AXIS_COUNT],
     acceleration_f: [f64; AXIS_COUNT],
     bias: [Vec3; LEG_COUNT],
@@ -378,9 +392,12 @@ impl ForceEstimator {
             current_filter: ChannelFilter::new(&config.filter, config.sample_rate_hz),
             velocity_filter: ChannelFilter::new(&config.filter, config.sample_rate_hz),
             position_filter: ChannelFilter::new(&config.filter, config.sample_rate_hz),
+            coulomb_filter: ChannelFilter::new(&config.filter, config.sample_rate_hz),
             seeds: [None; LEG_COUNT],
             current_f: [0.0; AXIS_COUNT],
             position_f: [0.0; AXIS_COUNT],
+            coulomb_raw: [0.0; AXIS_COUNT],
+            coulomb_f: [0.0; AXIS_COUNT],
             velocity_f: [0.0; AXIS_COUNT],
             acceleration_f: [0.0; AXIS_COUNT],
             bias: [Vec3::zeros(); LEG_COUNT],
@@ -449,6 +466,15 @@ impl ForceEstimator {
             &mut self.velocity_f,
             Some(&mut self.acceleration_f),
         );
+        // Coulomb friction is not linear in v: filtering v and then taking the
+        // sign would switch it far sooner than the filtered current does.
+        // Computing it per raw sample and filtering the force keeps the two
+        // aligned through starts, stops and reversals.
+        for (c, &v) in self.coulomb_raw.iter_mut().zip(&input.velocity_m_s) {
+            *c = self.model.coulomb(v);
+        }
+        self.coulomb_filter
+            .process(&self.coulomb_raw, &mut self.coulomb_f, None);
         if self.config.filter.positions {
             self.position_filter
                 .process(&input.position_m, &mut self.position_f, None);
@@ -502,7 +528,8 @@ impl ForceEstimator {
         let i = leg3(&self.current_f, leg);
         let v = leg3(&self.velocity_f, leg);
         let a = leg3(&self.acceleration_f, leg);
-        let mut terms = model_terms(&self.model, &thigh, &self.gravity_leg[leg], &i, &v, &a);
+        let c = leg3(&self.coulomb_f, leg);
+        let mut terms = model_terms(&self.model, &thigh, &self.gravity_leg[leg], &i, &v, &a, &c);
         let comp = &self.config.compensation;
         let raw = contact_force(&terms, comp);
         terms.bias_n = self.bias[leg];
@@ -628,6 +655,7 @@ impl ForceEstimator {
         self.current_filter.reset();
         self.velocity_filter.reset();
         self.position_filter.reset();
+        self.coulomb_filter.reset();
         self.seeds = [None; LEG_COUNT];
     }
 }

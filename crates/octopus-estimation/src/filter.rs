@@ -13,10 +13,12 @@
 //!   *same* 20-sample delay, so the inertia term lines up with the current.
 //! - **Butterworth**, 2nd order, bilinear transform with the cutoff prewarped
 //!   (K = tan(π·fc/fs)). Its delay is not constant: at low frequency (a ramp)
-//!   it is 1/(√2·K) samples (11.2 ms at 20 Hz), a step reaches 50 % sooner.
-//!   The acceleration is the backward difference of the filtered velocity,
-//!   which adds half a sample.
-//! - **None**: raw signals; acceleration by backward difference (noisy).
+//!   it is 1/(√2·K) samples (11.2 ms at 20 Hz). The acceleration is the
+//!   backward difference of the biquad output, centred half a sample back, so
+//!   every output is the mean of the last two biquad outputs, centred there
+//!   too: ramp delay 1/(√2·K) + 0.5 samples, everything aligned.
+//! - **None**: raw signals; acceleration by backward difference (noisy, and
+//!   half a sample late).
 //!
 //! Every filter starts in the steady state of its first input (as if that
 //! value had always been there), so switching on does not ring through the
@@ -218,7 +220,7 @@ pub struct ChannelFilter {
     kind: Kind,
     sample_rate_hz: f64,
     started: bool,
-    /// Previous filtered output (for the backward-difference derivative).
+    /// Previous biquad output or raw input (for the backward difference).
     previous: [f64; CHANNELS],
 }
 
@@ -253,8 +255,9 @@ impl ChannelFilter {
             Kind::Fir(f) => (f.taps - 1) as f64 / 2.0,
             Kind::Butterworth(b) => {
                 let [_, _, _, a1, a2] = b.c;
-                // Σn·b_n/Σb_n − Σn·a_n/Σa_n at z = 1, with b ∝ (1, 2, 1).
-                1.0 - (a1 + 2.0 * a2) / (1.0 + a1 + a2)
+                // Σn·b_n/Σb_n − Σn·a_n/Σa_n at z = 1, with b ∝ (1, 2, 1),
+                // plus the half sample of the two-sample mean.
+                1.5 - (a1 + 2.0 * a2) / (1.0 + a1 + a2)
             }
             Kind::None => 0.0,
         }
@@ -266,7 +269,7 @@ impl ChannelFilter {
         &mut self,
         x: &[f64; CHANNELS],
         out: &mut [f64; CHANNELS],
-        derivative: Option<&mut [f64; CHANNELS]>,
+        mut derivative: Option<&mut [f64; CHANNELS]>,
     ) {
         let first = !self.started;
         self.started = true;
@@ -285,28 +288,39 @@ impl ChannelFilter {
                         *o = f.apply(ch, &f.derivative_rev);
                     }
                 }
-                return;
             }
             Kind::Butterworth(b) => {
                 if first {
                     b.fill(x);
                 }
-                for (ch, o) in out.iter_mut().enumerate() {
-                    *o = b.step(ch, x[ch]);
+                // The derivative is the backward difference of the biquad's
+                // output y, centred half a sample back; the output is the mean
+                // of the last two y, centred there too, so the acceleration
+                // stays aligned with everything else this filter delivers.
+                for ch in 0..CHANNELS {
+                    let y = b.step(ch, x[ch]);
+                    let prev = if first { y } else { self.previous[ch] };
+                    out[ch] = 0.5 * (y + prev);
+                    if let Some(d) = derivative.as_deref_mut() {
+                        d[ch] = (y - prev) * self.sample_rate_hz;
+                    }
+                    self.previous[ch] = y;
                 }
             }
-            Kind::None => *out = *x,
-        }
-        if let Some(d) = derivative {
-            for ch in 0..CHANNELS {
-                d[ch] = if first {
-                    0.0
-                } else {
-                    (out[ch] - self.previous[ch]) * self.sample_rate_hz
-                };
+            Kind::None => {
+                if let Some(d) = derivative {
+                    for ch in 0..CHANNELS {
+                        d[ch] = if first {
+                            0.0
+                        } else {
+                            (x[ch] - self.previous[ch]) * self.sample_rate_hz
+                        };
+                    }
+                }
+                *out = *x;
+                self.previous = *x;
             }
         }
-        self.previous = *out;
     }
 
     /// Forgets the history; the next sample starts the filter afresh.
@@ -467,9 +481,11 @@ mod tests {
     fn butterworth_ramp_delay_equals_the_analog_prototype() {
         let cfg = config(FilterKind::Butterworth);
         let mut f = ChannelFilter::new(&cfg, FS);
-        let expected = butterworth2_ramp_delay_samples(cfg.butterworth_cutoff_hz, FS);
-        // √2/(2·tan(π·20/1000)) by hand: 11.240 samples.
-        assert!((expected - 11.2400).abs() < 1e-3, "{expected}");
+        let analog = butterworth2_ramp_delay_samples(cfg.butterworth_cutoff_hz, FS);
+        // √2/(2·tan(π·20/1000)) by hand: 11.240 samples, plus half a sample
+        // for the two-sample mean that aligns the derivative.
+        assert!((analog - 11.2400).abs() < 1e-3, "{analog}");
+        let expected = analog + 0.5;
         assert!((f.ramp_delay_samples() - expected).abs() < 1e-9);
         let input: Vec<f64> = (0..1500).map(|k| 0.5 * k as f64).collect();
         let (y, d) = run(&mut f, &input);
@@ -489,16 +505,32 @@ mod tests {
         // 2nd order: −40 dB/decade, so 200 Hz is about −40 dB.
         let g200 = 20.0 * biquad_gain(&c, 200.0).log10();
         assert!((g200 + 41.0).abs() < 2.0, "{g200} dB");
-        // Step: 50 % crossing. Measured value pinned (11 samples after the
-        // step, against the FIR's 19.5).
+        // Step: 50 % crossing. Measured value pinned (12 samples after the
+        // step, against the FIR's 20).
         let mut f = ChannelFilter::new(&cfg, FS);
         let input: Vec<f64> = (0..200).map(|k| if k >= 10 { 1.0 } else { 0.0 }).collect();
         let (y, _) = run(&mut f, &input);
         let half = y.iter().position(|&v| v >= 0.5).unwrap() - 10;
-        assert_eq!(half, 11, "50 % of a step after {half} samples");
+        assert_eq!(half, 12, "50 % of a step after {half} samples");
         // Overshoot of a 2nd-order Butterworth: 4.3 % (ζ = 1/√2).
         let peak = y.iter().cloned().fold(0.0, f64::max);
         assert!((peak - 1.043).abs() < 0.003, "peak {peak}");
+    }
+
+    #[test]
+    fn butterworth_derivative_is_aligned_with_its_output() {
+        // Same smooth bump as for the FIR: the derivative must equal the
+        // central difference of the (half-sample-centred) output.
+        let mut f = ChannelFilter::new(&config(FilterKind::Butterworth), FS);
+        let input: Vec<f64> = (0..400)
+            .map(|k| 0.05 * (1.0 - (k as f64 * 0.02).cos()))
+            .collect();
+        let (y, d) = run(&mut f, &input);
+        let scale = d.iter().cloned().fold(0.0, f64::max);
+        for k in 60..399 {
+            let central = (y[k + 1] - y[k - 1]) * FS / 2.0;
+            assert!((d[k] - central).abs() < 1e-3 * scale, "k {k}");
+        }
     }
 
     #[test]

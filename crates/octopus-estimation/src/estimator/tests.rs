@@ -100,6 +100,20 @@ fn plant_currents(
     a: &Vec3,
     force_body: &Vec3,
 ) -> Vec3 {
+    plant_currents_with(d, leg, l, v, a, force_body, None)
+}
+
+/// The plant with its Coulomb sign smoothed over `coulomb_band_m_s` (as the
+/// estimator's model) instead of the sharp sign.
+fn plant_currents_with(
+    d: &RobotDescription,
+    leg: usize,
+    l: &Vec3,
+    v: &Vec3,
+    a: &Vec3,
+    force_body: &Vec3,
+    coulomb_band_m_s: Option<f64>,
+) -> Vec3 {
     let kin = LegKinematics::new(d.legs[leg].geometry);
     let m = &d.legs[leg].mounting;
     let sol = kin.forward(l, None).unwrap();
@@ -116,7 +130,11 @@ fn plant_currents(
     let f_leg = -(jc.transpose() * (g_leg - jc * a)) * d.mass.thigh_mass_kg
         + jw.transpose() * (inertia * (jw * a));
     let dr = &d.drive;
-    let sign = |x: f64| if x == 0.0 { 0.0 } else { x.signum() };
+    let sign = |x: f64| match coulomb_band_m_s {
+        Some(band) => (x / band).clamp(-1.0, 1.0),
+        None if x == 0.0 => 0.0,
+        None => x.signum(),
+    };
     let friction = v.map(|x| dr.coulomb_friction_n * sign(x) + dr.viscous_friction_n_s_per_m * x);
     let motor = f_contact + f_leg + a * dr.reflected_inertia_kg + friction;
     // Current from force: I = F·S / (η·Kt·2π), written out from the drive constants.
@@ -363,9 +381,12 @@ fn coulomb_term_is_smoothed_inside_the_band() {
         angular: Mat3::identity(),
         rotation: Mat3::identity(),
     };
-    let t = model_terms(&model, &thigh, &z, &z, &Vec3::new(0.001, -0.002, 0.01), &z);
+    let v = Vec3::new(0.001, -0.002, 0.01);
+    let c = v.map(|x| model.coulomb(x));
     // 20 N × (0.25, −0.5, 1).
-    assert!((t.coulomb_n - Vec3::new(5.0, -10.0, 20.0)).norm() < 1e-12);
+    assert!((c - Vec3::new(5.0, -10.0, 20.0)).norm() < 1e-12);
+    let t = model_terms(&model, &thigh, &z, &z, &v, &z, &c);
+    assert_eq!(t.coulomb_n, c);
     assert!((t.viscous_n - Vec3::new(0.03, -0.06, 0.3)).norm() < 1e-12);
 }
 
@@ -683,4 +704,95 @@ fn current_noise_is_attenuated_as_the_filter_predicts() {
     );
     // Both cut the noise at least threefold.
     assert!(fir_gain < 0.33 && bw_gain < 0.33, "{fir_gain} {bw_gain}");
+}
+
+/// Distance along a straight move of `dist` m with a trapezoidal speed
+/// profile (`v_max`, `a_max`) at time `t`.
+fn trapezoid(dist: f64, v_max: f64, a_max: f64, t: f64) -> f64 {
+    let t_acc = v_max / a_max;
+    let d_acc = 0.5 * a_max * t_acc * t_acc;
+    let t_flat = (dist - 2.0 * d_acc) / v_max;
+    let total = 2.0 * t_acc + t_flat;
+    let t = t.clamp(0.0, total);
+    if t < t_acc {
+        0.5 * a_max * t * t
+    } else if t < t_acc + t_flat {
+        d_acc + v_max * (t - t_acc)
+    } else {
+        let r = total - t;
+        dist - 0.5 * a_max * r * r
+    }
+}
+
+/// Peak |estimated force| of leg 4 (RF) swinging free in the air: up 0.1 m,
+/// then forward 0.15 m, trapezoidal speed (0.05 m/s, 0.5 m/s²) as the gait
+/// does, for `cfg`; the plant's Coulomb sign sharp or smoothed.
+fn free_swing_peak(cfg: &EstimationConfig, plant_band: Option<f64>) -> f64 {
+    let d = desc();
+
+    let body = d.body_kinematics();
+    let lengths = standing_lengths(&d);
+    let forces = test_forces();
+    let mut input = static_input(&d, &lengths, &forces);
+    let mut est = ForceEstimator::new(&d, cfg).unwrap();
+    let leg = 3;
+    let start = standing_feet()[leg];
+    let foot_at = |t: f64| {
+        start
+            + Vec3::new(0.0, trapezoid(0.1, 0.05, 0.5, t), 0.0)
+            + Vec3::new(0.0, 0.0, -trapezoid(0.15, 0.05, 0.5, t - 2.2))
+    };
+    let lengths_at = |t: f64| {
+        let p = body.mounting(leg).to_leg(&foot_at(t));
+        body.leg(leg).inverse(&p).unwrap().lengths_m
+    };
+    let h = 1e-4;
+    let mut peak: f64 = 0.0;
+    for k in 0..5500 {
+        let t = k as f64 * 1e-3;
+        let l = lengths_at(t);
+        let (lp, lm) = (lengths_at(t + h), lengths_at(t - h));
+        let v = (lp - lm) / (2.0 * h);
+        let a = (lp - 2.0 * l + lm) / (h * h);
+        let i = plant_currents_with(&d, leg, &l, &v, &a, &Vec3::zeros(), plant_band);
+        set_leg(&mut input, leg, &l, &v, &i);
+        let f = est.update(&input).unwrap().legs[leg].force_body_n;
+        if k > 100 {
+            peak = peak.max(f.norm());
+        }
+    }
+    peak
+}
+
+#[test]
+fn free_swing_reads_near_zero_and_far_below_the_thresholds() {
+    // Every term is filtered alike, so with a plant that matches the model
+    // the swing's 560 kg reflected inertia cancels to a fraction of a newton
+    // through the FIR (exact alignment) and to a few newtons through the
+    // Butterworth (aligned to first order). Against a plant with the sharp
+    // Coulomb sign what remains is the smoothing band at starts and stops.
+    let band = CompensationConfig::default().coulomb_velocity_band_m_s;
+    let fir = config(FilterKind::Fir);
+    let bw = config(FilterKind::Butterworth);
+    let fir_matched = free_swing_peak(&fir, Some(band));
+    let bw_matched = free_swing_peak(&bw, Some(band));
+    let fir_sharp = free_swing_peak(&fir, None);
+    let bw_sharp = free_swing_peak(&bw, None);
+    assert!(fir_matched < 0.5, "FIR {fir_matched} N");
+    assert!(bw_matched < 5.0, "Butterworth {bw_matched} N");
+    assert!(
+        fir_sharp < 10.0 && bw_sharp < 10.0,
+        "sharp Coulomb: {fir_sharp} N, {bw_sharp} N"
+    );
+    // Without the actuator terms the swing alone reads hundreds of newtons,
+    // a quarter of the way to the 800 N obstacle threshold.
+    let mut off = fir.clone();
+    off.compensation.actuator_inertia = false;
+    off.compensation.coulomb_friction = false;
+    off.compensation.viscous_friction = false;
+    let uncompensated = free_swing_peak(&off, None);
+    assert!(
+        uncompensated > 200.0,
+        "uncompensated peak {uncompensated} N"
+    );
 }
