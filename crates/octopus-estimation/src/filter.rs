@@ -8,7 +8,7 @@
 //!   Symmetric taps, so the phase is exactly linear and every frequency is
 //!   delayed by (taps − 1)/2 samples: 20 ms at 41 taps and 1 kHz. Blackman's
 //!   end coefficients are zero (39 of the 41 are non-zero), which lets the
-//!   acceleration come from the antisymmetric taps g[n] = (h[n+1] − h[n−1])·fs/2:
+//!   acceleration come from the antisymmetric taps `g[n] = (h[n+1] − h[n−1])·fs/2`:
 //!   the central-difference derivative of the filtered velocity, with the
 //!   *same* 20-sample delay, so the inertia term lines up with the current.
 //! - **Butterworth**, 2nd order, bilinear transform with the cutoff prewarped
@@ -67,7 +67,7 @@ pub fn fir_lowpass_taps(taps: usize, cutoff_hz: f64, sample_rate_hz: f64) -> Vec
     h
 }
 
-/// Derivative taps g[n] = (h[n+1] − h[n−1])·fs/2 of low-pass taps `h` whose end
+/// Derivative taps `g[n] = (h[n+1] − h[n−1])·fs/2` of low-pass taps `h` whose end
 /// taps are zero: applied to a signal they give the time derivative of the
 /// `h`-filtered signal with the same linear-phase delay.
 pub fn fir_derivative_taps(h: &[f64], sample_rate_hz: f64) -> Vec<f64> {
@@ -86,7 +86,7 @@ pub fn fir_derivative_taps(h: &[f64], sample_rate_hz: f64) -> Vec<f64> {
 
 /// Coefficients of a 2nd-order Butterworth low-pass by the bilinear transform
 /// with prewarping: `(b0, b1, b2, a1, a2)` for
-/// y[k] = b0·x[k] + b1·x[k−1] + b2·x[k−2] − a1·y[k−1] − a2·y[k−2].
+/// `y[k] = b0·x[k] + b1·x[k−1] + b2·x[k−2] − a1·y[k−1] − a2·y[k−2]`.
 pub fn butterworth2_coefficients(cutoff_hz: f64, sample_rate_hz: f64) -> [f64; 5] {
     let k = (std::f64::consts::PI * cutoff_hz / sample_rate_hz).tan();
     let k2 = k * k;
