@@ -21,7 +21,7 @@ pub enum ContactEventKind {
 }
 
 /// One detection event.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ContactEvent {
     /// Leg index 0–5 (leg number − 1).
     pub leg: usize,
@@ -32,17 +32,21 @@ pub struct ContactEvent {
     /// First cycle of the run of samples past the threshold that fired it
     /// (`cycle − debounce_cycles + 1`).
     pub crossed_cycle: u64,
+    /// The force along the channel's axis at `cycle` (N): body +y for
+    /// touchdown and lift-off, the obstacle direction for the others.
+    pub force_n: f64,
 }
 
 impl std::fmt::Display for ContactEvent {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "leg {}: {:?} at cycle {} (threshold crossed at {})",
+            "leg {}: {:?} at cycle {} (threshold crossed at {}), {:.0} N",
             self.leg + 1,
             self.kind,
             self.cycle,
-            self.crossed_cycle
+            self.crossed_cycle,
+            self.force_n
         )
     }
 }
@@ -65,6 +69,7 @@ impl Default for ContactEvents {
                 kind: ContactEventKind::Touchdown,
                 cycle: 0,
                 crossed_cycle: 0,
+                force_n: 0.0,
             }; MAX_EVENTS_PER_CYCLE],
             len: 0,
         }
@@ -302,6 +307,7 @@ impl ContactDetector {
                         kind: if active { on } else { off },
                         cycle,
                         crossed_cycle: start,
+                        force_n: value,
                     });
                 }
             }
@@ -356,6 +362,16 @@ mod tests {
         let ev = run(&mut d, &seq);
         assert_eq!(ev, vec![(6, 4, Touchdown), (13, 11, LiftOff)]);
         assert!(!d.state(1).touchdown);
+        // The event carries the force at the firing cycle.
+        let mut f = [Vec3::zeros(); LEG_COUNT];
+        f[2] = Vec3::new(0.0, 1234.0, 0.0);
+        let mut d = detector(1);
+        let e = d.update(41, &f).as_slice()[0];
+        assert_eq!(e.force_n, 1234.0);
+        assert_eq!(
+            e.to_string(),
+            "leg 3: Touchdown at cycle 41 (threshold crossed at 41), 1234 N"
+        );
     }
 
     #[test]

@@ -425,6 +425,13 @@ impl ForceEstimator {
         &self.config_id
     }
 
+    /// Replaces the gravity vector in the body frame (m/s²). Octopus III has
+    /// no IMU and the default is the level body's (0, −g, 0); this is for an
+    /// attitude source or for tests of a tilted body.
+    pub fn set_gravity_body(&mut self, gravity_body_m_s2: Vec3) {
+        self.gravity_leg = self.mountings.map(|m| m.vector_to_leg(&gravity_body_m_s2));
+    }
+
     /// Delay of the filtered signals for slowly varying input (samples).
     pub fn filter_delay_samples(&self) -> f64 {
         self.current_filter.ramp_delay_samples()

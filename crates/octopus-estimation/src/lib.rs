@@ -8,6 +8,33 @@
 //! [`ContactEstimation`] (or a [`ForceEstimator`] and a [`ContactDetector`])
 //! from the robot description and an [`EstimationConfig`], then call
 //! `update` once per control cycle.
+//!
+//! ```
+//! use octopus_bus::BusFeedback;
+//! use octopus_estimation::{ContactEstimation, EstimationConfig, EstimatorInput};
+//! use octopus_robot::RobotDescription;
+//!
+//! let robot = RobotDescription::octopus3();
+//! let config = EstimationConfig::from_toml_str(
+//!     "[filter]\nkind = \"butterworth\"\n",
+//!     std::path::Path::new("estimation.toml"),
+//! )?;
+//! let mut sensing = ContactEstimation::new(&robot, &config)?;
+//!
+//! // Every cycle, after the bus exchange (here: all actuators mid-stroke).
+//! let mut feedback = BusFeedback::default();
+//! for axis in feedback.axes.iter_mut() {
+//!     axis.position_m = 0.85;
+//! }
+//! let input = EstimatorInput::from_bus(&feedback);
+//! let (estimate, events) = sensing.update(&input)?;
+//! let rm = &estimate.legs[4];
+//! println!("RM foot force in the body frame: {} N", rm.force_body_n);
+//! for e in events.iter() {
+//!     println!("{e}");
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 #![deny(missing_docs)]
 
 mod calibration;

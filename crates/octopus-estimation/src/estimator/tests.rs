@@ -796,3 +796,36 @@ fn free_swing_reads_near_zero_and_far_below_the_thresholds() {
         "uncompensated peak {uncompensated} N"
     );
 }
+
+#[test]
+fn gravity_can_be_turned_for_a_tilted_body() {
+    // Gravity along body −z instead of −y: the uncompensated estimate of the
+    // thigh's weight turns with it (now along −z), and with compensation on a
+    // plant with that gravity is recovered exactly.
+    let d = desc();
+    let lengths = standing_lengths(&d);
+    let g_body = Vec3::new(0.0, 0.0, -G);
+    let mut cfg = config(FilterKind::None);
+    cfg.compensation.leg_gravity = false;
+    let mut est = ForceEstimator::new(&d, &cfg).unwrap();
+    est.set_gravity_body(g_body);
+    let mut input = static_input(&d, &lengths, &[Vec3::zeros(); LEG_COUNT]);
+    // The plant of static_input has gravity along −y; rebuild leg 2's
+    // currents with gravity along −z via the thigh's numeric Jacobian.
+    let leg = 1;
+    let jc = numeric_com_jacobian(&d, leg, &lengths[leg]);
+    let m = &d.legs[leg].mounting;
+    let f_leg = -(jc.transpose() * m.vector_to_leg(&g_body)) * d.mass.thigh_mass_kg;
+    let i = f_leg / d.drive.screw_force_per_amp_n();
+    set_leg(&mut input, leg, &lengths[leg], &Vec3::zeros(), &i);
+    let uncompensated = est.update(&input).unwrap().legs[leg].force_body_n;
+    assert!(
+        uncompensated.z < -90.0 && uncompensated.y.abs() < 0.3 * uncompensated.z.abs(),
+        "{uncompensated}"
+    );
+    cfg.compensation.leg_gravity = true;
+    let mut est = ForceEstimator::new(&d, &cfg).unwrap();
+    est.set_gravity_body(g_body);
+    let f = est.update(&input).unwrap().legs[leg].force_body_n;
+    assert!(f.norm() < 1e-6, "{f}");
+}
