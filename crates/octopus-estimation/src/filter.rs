@@ -162,12 +162,33 @@ impl FirBank {
         &self.history[start..start + self.taps]
     }
 
-    fn apply(&self, ch: usize, coeffs_rev: &[f64]) -> f64 {
-        self.window(ch)
-            .iter()
-            .zip(coeffs_rev)
-            .map(|(x, c)| x * c)
-            .sum()
+    /// Low-pass output of channel `ch`, folding the symmetric taps
+    /// (h[j] = h[N−1−j]): half the multiplications.
+    fn lowpass(&self, ch: usize) -> f64 {
+        let w = self.window(ch);
+        let (n, m) = (self.taps, self.taps / 2);
+        let c = &self.lowpass_rev;
+        let mut acc = c[m] * w[m];
+        for j in 0..m {
+            acc += c[j] * (w[j] + w[n - 1 - j]);
+        }
+        acc
+    }
+
+    /// Low-pass output and derivative of channel `ch` in one pass; the
+    /// derivative taps are antisymmetric (g[j] = −g[N−1−j], g[M] = 0).
+    fn lowpass_and_derivative(&self, ch: usize) -> (f64, f64) {
+        let w = self.window(ch);
+        let (n, m) = (self.taps, self.taps / 2);
+        let (c, g) = (&self.lowpass_rev, &self.derivative_rev);
+        let mut y = c[m] * w[m];
+        let mut d = 0.0;
+        for j in 0..m {
+            let (a, b) = (w[j], w[n - 1 - j]);
+            y += c[j] * (a + b);
+            d += g[j] * (a - b);
+        }
+        (y, d)
     }
 }
 
@@ -280,12 +301,16 @@ impl ChannelFilter {
                 } else {
                     f.push(x);
                 }
-                for (ch, o) in out.iter_mut().enumerate() {
-                    *o = f.apply(ch, &f.lowpass_rev);
-                }
-                if let Some(d) = derivative {
-                    for (ch, o) in d.iter_mut().enumerate() {
-                        *o = f.apply(ch, &f.derivative_rev);
+                match derivative {
+                    Some(d) => {
+                        for ch in 0..CHANNELS {
+                            (out[ch], d[ch]) = f.lowpass_and_derivative(ch);
+                        }
+                    }
+                    None => {
+                        for (ch, o) in out.iter_mut().enumerate() {
+                            *o = f.lowpass(ch);
+                        }
                     }
                 }
             }
@@ -402,9 +427,11 @@ mod tests {
         // low relative to the window (the sinc's first zero lies outside it).
         assert!(h.iter().all(|&c| c >= 0.0 && c <= h[20]));
         let g = fir_derivative_taps(&h, FS);
+        // Exactly antisymmetric (the folded evaluation relies on it).
         for n in 0..41 {
-            assert!((g[n] + g[40 - n]).abs() < 1e-9, "antisymmetric at {n}");
+            assert_eq!(g[n], -g[40 - n], "antisymmetric at {n}");
         }
+        assert_eq!(g[20], 0.0);
     }
 
     #[test]
@@ -446,6 +473,27 @@ mod tests {
         }
         // Before the ramp reaches the window nothing moves.
         assert!(y[..51].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn fir_equals_direct_convolution_on_arbitrary_data() {
+        // The folded evaluation against the textbook sum, with the history
+        // before the first sample equal to the first sample.
+        let cfg = config(FilterKind::Fir);
+        let h = fir_lowpass_taps(cfg.fir_taps, cfg.fir_cutoff_hz, FS);
+        let g = fir_derivative_taps(&h, FS);
+        let input: Vec<f64> = (0..300u64)
+            .map(|k| ((k * 2654435761) % 1000) as f64 / 100.0 - 5.0)
+            .collect();
+        let mut f = ChannelFilter::new(&cfg, FS);
+        let (y, d) = run(&mut f, &input);
+        let at = |i: i64| input[i.max(0) as usize];
+        for k in 0..300i64 {
+            let yk: f64 = (0..41).map(|n| h[n] * at(k - n as i64)).sum();
+            let dk: f64 = (0..41).map(|n| g[n] * at(k - n as i64)).sum();
+            assert!((y[k as usize] - yk).abs() < 1e-12, "k {k}");
+            assert!((d[k as usize] - dk).abs() < 1e-9, "k {k}");
+        }
     }
 
     #[test]
