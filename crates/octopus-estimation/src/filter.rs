@@ -162,33 +162,15 @@ impl FirBank {
         &self.history[start..start + self.taps]
     }
 
-    /// Low-pass output of channel `ch`, folding the symmetric taps
-    /// (h[j] = h[N−1−j]): half the multiplications.
-    fn lowpass(&self, ch: usize) -> f64 {
-        let w = self.window(ch);
-        let (n, m) = (self.taps, self.taps / 2);
-        let c = &self.lowpass_rev;
-        let mut acc = c[m] * w[m];
-        for j in 0..m {
-            acc += c[j] * (w[j] + w[n - 1 - j]);
-        }
-        acc
-    }
-
-    /// Low-pass output and derivative of channel `ch` in one pass; the
-    /// derivative taps are antisymmetric (g[j] = −g[N−1−j], g[M] = 0).
-    fn lowpass_and_derivative(&self, ch: usize) -> (f64, f64) {
-        let w = self.window(ch);
-        let (n, m) = (self.taps, self.taps / 2);
-        let (c, g) = (&self.lowpass_rev, &self.derivative_rev);
-        let mut y = c[m] * w[m];
-        let mut d = 0.0;
-        for j in 0..m {
-            let (a, b) = (w[j], w[n - 1 - j]);
-            y += c[j] * (a + b);
-            d += g[j] * (a - b);
-        }
-        (y, d)
+    /// The window of channel `ch` dotted with reversed taps. (Folding the
+    /// symmetric taps halves the multiplications but measured no faster: the
+    /// straight dot product vectorises.)
+    fn apply(&self, ch: usize, coeffs_rev: &[f64]) -> f64 {
+        self.window(ch)
+            .iter()
+            .zip(coeffs_rev)
+            .map(|(x, c)| x * c)
+            .sum()
     }
 }
 
@@ -301,16 +283,12 @@ impl ChannelFilter {
                 } else {
                     f.push(x);
                 }
-                match derivative {
-                    Some(d) => {
-                        for ch in 0..CHANNELS {
-                            (out[ch], d[ch]) = f.lowpass_and_derivative(ch);
-                        }
-                    }
-                    None => {
-                        for (ch, o) in out.iter_mut().enumerate() {
-                            *o = f.lowpass(ch);
-                        }
+                for (ch, o) in out.iter_mut().enumerate() {
+                    *o = f.apply(ch, &f.lowpass_rev);
+                }
+                if let Some(d) = derivative {
+                    for (ch, o) in d.iter_mut().enumerate() {
+                        *o = f.apply(ch, &f.derivative_rev);
                     }
                 }
             }
@@ -427,7 +405,7 @@ mod tests {
         // low relative to the window (the sinc's first zero lies outside it).
         assert!(h.iter().all(|&c| c >= 0.0 && c <= h[20]));
         let g = fir_derivative_taps(&h, FS);
-        // Exactly antisymmetric (the folded evaluation relies on it).
+        // Exactly antisymmetric, zero in the middle.
         for n in 0..41 {
             assert_eq!(g[n], -g[40 - n], "antisymmetric at {n}");
         }
@@ -477,8 +455,8 @@ mod tests {
 
     #[test]
     fn fir_equals_direct_convolution_on_arbitrary_data() {
-        // The folded evaluation against the textbook sum, with the history
-        // before the first sample equal to the first sample.
+        // The ring-buffer evaluation against the textbook sum, with the
+        // history before the first sample equal to the first sample.
         let cfg = config(FilterKind::Fir);
         let h = fir_lowpass_taps(cfg.fir_taps, cfg.fir_cutoff_hz, FS);
         let g = fir_derivative_taps(&h, FS);
