@@ -17,7 +17,8 @@
 //! f_leg = −J_cᵀ·m·(g_L − J_c·l̈) + J_ωᵀ·I_L·J_ω·l̈, with g_L gravity in the
 //! leg frame for a level body (no IMU: gravity is body −y) and I_L the thigh
 //! inertia turned into the leg frame. Velocity-product terms (centripetal,
-//! gyroscopic) are dropped: at gait speeds (≤ 0.2 m/s) they stay below 0.5 N.
+//! Coriolis, gyroscopic) are dropped: at the fastest gait move (0.2 m/s, the
+//! thigh turning at about 0.2 rad/s) they are about 1 N on the 10 kg thigh.
 //! The UPS limbs' own mass is lumped into the body by the description.
 //!
 //! Positions go through the same filter as the currents (as in the published
