@@ -829,3 +829,41 @@ fn gravity_can_be_turned_for_a_tilted_body() {
     let f = est.update(&input).unwrap().legs[leg].force_body_n;
     assert!(f.norm() < 1e-6, "{f}");
 }
+
+#[test]
+fn obstacle_push_from_the_front_fires_through_the_pipeline() {
+    // Leg 4 (RF) swinging forward meets a brick: the brick pushes the foot
+    // backward, +z in the body frame, 4 N at cycle 50 rising 8 N per cycle.
+    // Raw crossing of 800 N at cycle 150, through the FIR at 170, fired at
+    // 171 (debounce 2). A forward pull of the same size fires nothing. Then
+    // the push is removed at once: the filtered force falls below 100 N
+    // within the FIR's window, and ObstacleCleared follows.
+    let d = desc();
+    let lengths = standing_lengths(&d);
+    let cfg = config(FilterKind::Fir);
+    for sign in [1.0, -1.0] {
+        let mut pipe = crate::ContactEstimation::new(&d, &cfg).unwrap();
+        let mut events = Vec::new();
+        for k in 0..400u64 {
+            let mut forces = [Vec3::zeros(); LEG_COUNT];
+            if (50..250).contains(&k) {
+                forces[3] = Vec3::new(0.0, 0.0, sign * (8.0 * (k - 50) as f64 + 4.0));
+            }
+            let input = static_input(&d, &lengths, &forces);
+            let (_, ev) = pipe.update(&input).unwrap();
+            events.extend(ev.iter().map(|e| (e.leg, e.kind, e.crossed_cycle, e.cycle)));
+        }
+        if sign < 0.0 {
+            assert!(events.is_empty(), "{events:?}");
+            continue;
+        }
+        use crate::ContactEventKind::*;
+        assert_eq!(events.len(), 2, "{events:?}");
+        assert_eq!(events[0], (3, Obstacle, 170, 171));
+        let (leg, kind, _, cleared) = events[1];
+        assert_eq!((leg, kind), (3, ObstacleCleared));
+        // The 1596 N push ends after cycle 249; the FIR's output is below
+        // 100 N once fewer than ~1/16 of its weight still sees it.
+        assert!(cleared > 250 && cleared < 250 + 41, "{cleared}");
+    }
+}
