@@ -19,7 +19,7 @@ pub use body::{BodyKinematics, BodyKinematicsError, BodyPose, LEG_COUNT, Mountin
 pub use geometry::{GeometryError, LegGeometry, Stroke};
 pub use leg::{
     Actuator, FkError, FkSeed, FkSolution, IkError, IkSolution, JacobianError, LegJacobians,
-    LegKinematics,
+    LegKinematics, LegPose,
 };
 
 /// A 3-vector of `f64` (metres, newtons or metres per second, as named).
