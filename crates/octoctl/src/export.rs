@@ -32,6 +32,9 @@ pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
         "time_s".to_string(),
         "mode".to_string(),
         "fault".to_string(),
+        "dropped".to_string(),
+        "wake_latency_us".to_string(),
+        "compute_us".to_string(),
     ];
     for ax in 0..18 {
         let (l, a) = (ax / 3 + 1, ax % 3 + 1);
@@ -73,6 +76,9 @@ pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
             format!("{}", c.time_s),
             c.mode.to_string(),
             c.fault.to_string(),
+            c.dropped.to_string(),
+            format!("{}", c.wake_latency_us),
+            format!("{}", c.compute_us),
         ];
         for ax in 0..18 {
             row.push(g(&c.target_position_m, ax));
