@@ -50,10 +50,33 @@ pub fn rings() -> (LoopPorts, LoopSide) {
     )
 }
 
+/// Writes a new calibration next to the config it belongs to (TOML).
+fn save_calibration(shared: &Shared, cycles: u32, bias_actuator_n: [[f64; 3]; 6]) {
+    let Some((path, config_id, robot)) = &shared.calibration_file else {
+        return;
+    };
+    let cal = octopus_estimation::Calibration {
+        config_id: config_id.clone(),
+        robot: robot.clone(),
+        cycles,
+        bias_actuator_n,
+    };
+    match std::fs::write(path, cal.to_toml_string()) {
+        Ok(()) => eprintln!("octopusd: calibration saved to {}", path.display()),
+        Err(e) => eprintln!(
+            "octopusd: cannot save calibration to {}: {e}",
+            path.display()
+        ),
+    }
+}
+
 /// Runs until the loop has finished and published its last snapshot.
 pub fn run(mut ports: LoopPorts, requests: Receiver<Pending>, shared: Arc<Shared>) {
     let mut next_id = 1u64;
     let mut waiting: HashMap<u64, Sender<Result<(), Refusal>>> = HashMap::new();
+    // The calibration the loop started with (loaded from the file) is not rewritten.
+    let mut saved_bias: Option<[[f64; 3]; 6]> = None;
+    let mut first_snapshot = true;
     loop {
         while let Ok((command, reply)) = requests.try_recv() {
             let id = next_id;
@@ -75,6 +98,19 @@ pub fn run(mut ports: LoopPorts, requests: Receiver<Pending>, shared: Arc<Shared
         let mut finished = false;
         while let Ok(s) = ports.snapshots.pop() {
             finished |= s.finished;
+            if let crate::link::CalibrationInfo::Applied {
+                cycles,
+                bias_actuator_n,
+            } = s.calibration
+            {
+                if first_snapshot {
+                    saved_bias = Some(bias_actuator_n);
+                } else if saved_bias != Some(bias_actuator_n) {
+                    saved_bias = Some(bias_actuator_n);
+                    save_calibration(&shared, cycles, bias_actuator_n);
+                }
+            }
+            first_snapshot = false;
             *shared.latest.lock().expect("snapshot lock") = s;
         }
         if finished || ports.snapshots.is_abandoned() && ports.snapshots.is_empty() {

@@ -17,7 +17,7 @@ use octopus_kinematics::{BodyKinematics, FkSeed, LEG_COUNT, Vec3};
 use octopus_robot::RobotDescription;
 use octopus_telemetry::{CycleRecord, EventRecord};
 
-use crate::link::{ControlCommand, Refusal, Snapshot};
+use crate::link::{CalibrationInfo, ControlCommand, Refusal, Snapshot};
 
 /// Margin kept inside every stroke end by the limit stage (m).
 pub const STROKE_MARGIN_M: f64 = 0.001;
@@ -692,6 +692,37 @@ impl Controller {
         self.cycle += 1;
     }
 
+    /// Applies a stored calibration (before the loop starts); refuses one
+    /// taken with another description or estimator configuration.
+    pub fn apply_calibration(
+        &mut self,
+        cal: octopus_estimation::Calibration,
+    ) -> Result<(), octopus_estimation::CalibrationError> {
+        self.estimation.estimator.apply_calibration(cal)
+    }
+
+    /// The identifier a calibration must carry to be applied here.
+    pub fn calibration_config_id(&self) -> &str {
+        self.estimation.estimator.config_id()
+    }
+
+    fn calibration_info(&self) -> CalibrationInfo {
+        use octopus_estimation::CalibrationStatus as S;
+        let est = &self.estimation.estimator;
+        match (est.calibration_status(), est.calibration()) {
+            (S::Capturing { captured, target }, _) => CalibrationInfo::Capturing {
+                captured: *captured,
+                target: *target,
+            },
+            (S::Failed(_), _) => CalibrationInfo::Failed,
+            (_, Some(c)) => CalibrationInfo::Applied {
+                cycles: c.cycles,
+                bias_actuator_n: c.bias_actuator_n,
+            },
+            _ => CalibrationInfo::None,
+        }
+    }
+
     /// The state for operators.
     pub fn snapshot(&self, body_position_m: Option<[f64; 3]>) -> Snapshot {
         Snapshot {
@@ -705,6 +736,7 @@ impl Controller {
             steps_done: self.steps_done,
             gait_halt: self.gait_halt,
             force_y_n: self.force_y_n,
+            calibration: self.calibration_info(),
             body_position_m,
             finished: false,
         }

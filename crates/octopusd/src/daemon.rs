@@ -62,6 +62,9 @@ pub struct DaemonOptions {
     pub fast: bool,
     /// Maximum time for a safe shutdown (finish the step, disable) (s).
     pub shutdown_timeout_s: f64,
+    /// Force-estimator calibration file: loaded at start if it exists,
+    /// written when `calibrate` completes (default `<log_dir>/calibration.toml`).
+    pub calibration: Option<PathBuf>,
 }
 
 /// What a finished run reports.
@@ -151,7 +154,32 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         }
     };
     let dt = backend.cycle_period_s();
-    let controller = Controller::new(&robot, &est_cfg, gait_cfg, dt)?;
+    let mut controller = Controller::new(&robot, &est_cfg, gait_cfg, dt)?;
+    let cal_path = opts
+        .calibration
+        .clone()
+        .unwrap_or_else(|| opts.log_dir.join("calibration.toml"));
+    if cal_path.exists() {
+        let text = std::fs::read_to_string(&cal_path)
+            .with_context(|| format!("{}: cannot read", cal_path.display()))?;
+        let cal = octopus_estimation::Calibration::from_toml_str(&text, &cal_path)?;
+        controller.apply_calibration(cal).with_context(|| {
+            format!(
+                "{}: this calibration belongs to another robot description or estimator \
+                 configuration; recalibrate (octoctl calibrate) or remove the file",
+                cal_path.display()
+            )
+        })?;
+        eprintln!(
+            "octopusd: force calibration loaded from {}",
+            cal_path.display()
+        );
+    }
+    let calibration_file = Some((
+        cal_path,
+        controller.calibration_config_id().to_string(),
+        robot.name.clone(),
+    ));
 
     std::fs::create_dir_all(&opts.log_dir)
         .with_context(|| format!("cannot create log directory {}", opts.log_dir.display()))?;
@@ -175,6 +203,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         dropped: dropped.clone(),
         commands: Mutex::new(cmd_tx),
         stopping: AtomicBool::new(false),
+        calibration_file,
     });
     let dma = DmaLatencyGuard::acquire();
     if let Err(e) = &dma {

@@ -68,6 +68,30 @@ pub struct Ack {
     pub result: Result<(), Refusal>,
 }
 
+/// The force estimator's calibration, as the loop reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum CalibrationInfo {
+    /// No calibration applied.
+    #[default]
+    None,
+    /// Averaging the reference.
+    Capturing {
+        /// Cycles done.
+        captured: u32,
+        /// Cycles to average.
+        target: u32,
+    },
+    /// A calibration is applied: its bias per leg and actuator (N).
+    Applied {
+        /// Cycles averaged.
+        cycles: u32,
+        /// Bias per leg (0–5) and actuator (N).
+        bias_actuator_n: [[f64; 3]; 6],
+    },
+    /// The last capture failed (the robot moved).
+    Failed,
+}
+
 /// The loop's state for status replies and live views, published every few cycles.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Snapshot {
@@ -91,6 +115,8 @@ pub struct Snapshot {
     pub gait_halt: Option<octopus_gait::HaltReason>,
     /// Estimated vertical force per foot (N).
     pub force_y_n: [f64; 6],
+    /// Calibration state.
+    pub calibration: CalibrationInfo,
     /// True body position (simulation only).
     pub body_position_m: Option<[f64; 3]>,
     /// The loop has finished (shut down).

@@ -81,6 +81,9 @@ struct RunArgs {
     /// Simulation only: run as fast as possible instead of at 1 kHz wall time.
     #[arg(long)]
     fast: bool,
+    /// Force-estimator calibration file (default: <log-dir>/calibration.toml).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
 }
 
 impl RunArgs {
@@ -115,6 +118,7 @@ impl RunArgs {
             },
             fast: self.fast,
             shutdown_timeout_s: 120.0,
+            calibration: self.calibration.clone(),
         })
     }
 }

@@ -34,6 +34,8 @@ pub struct Shared {
     pub commands: Mutex<Sender<Pending>>,
     /// Set when the daemon shuts down.
     pub stopping: AtomicBool,
+    /// Where a new calibration is saved, with the config id and robot name it belongs to.
+    pub calibration_file: Option<(PathBuf, String, String)>,
 }
 
 /// Binds the Unix socket at `path` (mode 0660), refusing to steal it from a
@@ -236,6 +238,16 @@ pub fn snapshot_json(s: &Snapshot, shared: &Shared) -> serde_json::Value {
     let mut v = serde_json::to_value(status).expect("status serializes");
     v["force_y_n"] = json!(s.force_y_n);
     v["gait_halt"] = json!(s.gait_halt.map(|h| h.to_string()));
+    v["calibration"] = json!(match s.calibration {
+        crate::link::CalibrationInfo::None => "none".to_string(),
+        crate::link::CalibrationInfo::Capturing { captured, target } => {
+            format!("capturing {captured}/{target} cycles")
+        }
+        crate::link::CalibrationInfo::Applied { cycles, .. } =>
+            format!("applied ({cycles} cycles)"),
+        crate::link::CalibrationInfo::Failed =>
+            "failed: the robot moved during capture".to_string(),
+    });
     v
 }
 

@@ -257,3 +257,76 @@ fn missing_socket_and_second_daemon_are_clear_errors() {
         .unwrap();
     assert!(e.to_string().contains("is octopusd running"));
 }
+
+#[test]
+fn calibration_is_captured_persisted_and_checked_against_the_config() {
+    let mut d = start("calib", "flat");
+    let mut c = Client::connect(&d.socket).unwrap();
+    ok(&mut c, Request::Enable);
+    wait_mode(&mut c, "home", 5.0);
+    ok(&mut c, Request::Calibrate);
+    let t0 = status(&mut c)["time_s"].as_f64().unwrap();
+    loop {
+        let s = status(&mut c);
+        if s["calibration"].as_str().unwrap().starts_with("applied") {
+            break;
+        }
+        assert!(s["time_s"].as_f64().unwrap() - t0 < 10.0, "calibration did not finish: {s}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let file = d.dir.join("calibration.toml");
+    let t1 = Instant::now();
+    while !file.exists() {
+        assert!(t1.elapsed() < Duration::from_secs(5), "calibration file not written");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    sigterm_and_wait(&mut d);
+    let text = std::fs::read_to_string(&file).unwrap();
+    // A restart with the same configuration loads it.
+    let keep = d.dir.clone();
+    let d2 = {
+        // Reuse the directory: start() would wipe it, so start by hand.
+        let socket = keep.join("d2.sock");
+        let child = Command::new(env!("CARGO_BIN_EXE_octopusd"))
+            .args(["run", "--fast", "--rt-priority", "0", "--no-mlock", "--scenario", "flat"])
+            .arg("--socket")
+            .arg(&socket)
+            .arg("--log-dir")
+            .arg(&keep)
+            .stdin(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = Instant::now();
+        while UnixStream::connect(&socket).is_err() {
+            assert!(t0.elapsed() < Duration::from_secs(30));
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Daemon {
+            child,
+            socket,
+            log: keep.join("unused.mcap"),
+            dir: keep.join("nothing-to-remove"),
+        }
+    };
+    let mut c2 = Client::connect(&d2.socket).unwrap();
+    assert!(status(&mut c2)["calibration"].as_str().unwrap().starts_with("applied"));
+    drop(c2);
+    let mut d2 = d2;
+    sigterm_and_wait(&mut d2);
+    // A calibration of another configuration is refused at start, naming the file.
+    let bad = text.replacen("config_id = \"", "config_id = \"x", 1);
+    assert_ne!(bad, text, "the file names its config id");
+    std::fs::write(&file, bad).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_octopusd"))
+        .args(["run", "--fast", "--rt-priority", "0", "--no-mlock"])
+        .arg("--socket")
+        .arg(keep.join("d3.sock"))
+        .arg("--log-dir")
+        .arg(&keep)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("calibration.toml") && err.contains("recalibrate"), "{err}");
+}
