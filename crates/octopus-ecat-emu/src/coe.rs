@@ -41,7 +41,13 @@ pub struct CoeServer {
 impl CoeServer {
     /// Handles one mailbox request (`request` is the whole SM0 buffer) and
     /// returns the reply to place in SM1, sized `capacity` bytes.
-    pub fn handle(&mut self, drive: &mut Drive, request: &[u8], pre_op: bool, capacity: usize) -> Vec<u8> {
+    pub fn handle(
+        &mut self,
+        drive: &mut Drive,
+        request: &[u8],
+        pre_op: bool,
+        capacity: usize,
+    ) -> Vec<u8> {
         let mut reply = vec![0u8; capacity];
         if request.len() < MBX_HEADER {
             return self.mailbox_error(reply, MBX_ERR_SIZE_TOO_SHORT);
@@ -92,7 +98,11 @@ impl CoeServer {
     }
 
     fn frame(&mut self, reply: &mut [u8], kind: u8, sdo: &[u8]) {
-        self.counter = if self.counter >= 7 { 1 } else { self.counter + 1 };
+        self.counter = if self.counter >= 7 {
+            1
+        } else {
+            self.counter + 1
+        };
         let len = 2 + sdo.len();
         reply[0..2].copy_from_slice(&(len as u16).to_le_bytes());
         reply[5] = kind | (self.counter << 4);
@@ -125,7 +135,11 @@ impl CoeServer {
         let expedited = cmd & 0x02 != 0;
         let sized = cmd & 0x01 != 0;
         if expedited {
-            let n = if sized { 4 - ((cmd >> 2) & 0x03) as usize } else { 4 };
+            let n = if sized {
+                4 - ((cmd >> 2) & 0x03) as usize
+            } else {
+                4
+            };
             drive
                 .sdo_write(index, sub, &body[6..6 + n], pre_op)
                 .map_err(|c| (index, sub, c))?;
@@ -153,7 +167,13 @@ impl CoeServer {
         Ok(p)
     }
 
-    fn download_segment(&mut self, drive: &mut Drive, cmd: u8, body: &[u8], pre_op: bool) -> Result<Vec<u8>, (u16, u8, u32)> {
+    fn download_segment(
+        &mut self,
+        drive: &mut Drive,
+        cmd: u8,
+        body: &[u8],
+        pre_op: bool,
+    ) -> Result<Vec<u8>, (u16, u8, u32)> {
         let Some(mut d) = self.download.take() else {
             return Err((0, 0, abort::COMMAND));
         };
@@ -164,21 +184,43 @@ impl CoeServer {
         let last = cmd & 0x01 != 0;
         // Segment data follows the command byte; short segments pad to 7.
         let seg = &body[3..];
-        let n = if seg.len() <= 7 { 7 - ((cmd >> 1) & 0x07) as usize } else { seg.len() };
+        let n = if seg.len() <= 7 {
+            7 - ((cmd >> 1) & 0x07) as usize
+        } else {
+            seg.len()
+        };
         d.data.extend_from_slice(&seg[..n.min(seg.len())]);
         if last {
             if d.data.len() != d.size {
                 return Err((d.index, d.sub, abort::LENGTH));
             }
-            drive.sdo_write(d.index, d.sub, &d.data, pre_op).map_err(|c| (d.index, d.sub, c))?;
+            drive
+                .sdo_write(d.index, d.sub, &d.data, pre_op)
+                .map_err(|c| (d.index, d.sub, c))?;
         } else {
             d.toggle = !d.toggle;
             self.download = Some(d);
         }
-        Ok(vec![0x20 | if toggle { 0x10 } else { 0 }, 0, 0, 0, 0, 0, 0, 0])
+        Ok(vec![
+            0x20 | if toggle { 0x10 } else { 0 },
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        ])
     }
 
-    fn upload_initiate(&mut self, drive: &Drive, cmd: u8, index: u16, sub: u8, capacity: usize) -> Result<Vec<u8>, (u16, u8, u32)> {
+    fn upload_initiate(
+        &mut self,
+        drive: &Drive,
+        cmd: u8,
+        index: u16,
+        sub: u8,
+        capacity: usize,
+    ) -> Result<Vec<u8>, (u16, u8, u32)> {
         if cmd & 0x10 != 0 {
             return Err((index, sub, abort::UNSUPPORTED_ACCESS));
         }
@@ -243,7 +285,8 @@ mod tests {
     use crate::drive::DriveConfig;
 
     fn drive() -> Drive {
-        let mut c = DriveConfig::from_description(&octopus_robot::RobotDescription::octopus3().drive);
+        let mut c =
+            DriveConfig::from_description(&octopus_robot::RobotDescription::octopus3().drive);
         c.name = "a device name long enough to need more than one small mailbox".into();
         Drive::new(c)
     }
@@ -263,15 +306,33 @@ mod tests {
         let mut d = drive();
         let mut s = CoeServer::default();
         // Download 0x6060 = 8 (1 byte, expedited, size indicated: n = 3 unused).
-        let r = s.handle(&mut d, &request(&[0x2F, 0x60, 0x60, 0, 8, 0, 0, 0]), true, 128);
+        let r = s.handle(
+            &mut d,
+            &request(&[0x2F, 0x60, 0x60, 0, 8, 0, 0, 0]),
+            true,
+            128,
+        );
         assert_eq!(r[8], 0x60);
         // Upload it back: 0x4F = expedited, 3 bytes unused.
-        let r = s.handle(&mut d, &request(&[0x40, 0x60, 0x60, 0, 0, 0, 0, 0]), true, 128);
+        let r = s.handle(
+            &mut d,
+            &request(&[0x40, 0x60, 0x60, 0, 0, 0, 0, 0]),
+            true,
+            128,
+        );
         assert_eq!(&r[8..13], &[0x4F, 0x60, 0x60, 0, 8]);
         // Missing object aborts with 0x06020000.
-        let r = s.handle(&mut d, &request(&[0x40, 0x00, 0x20, 0, 0, 0, 0, 0]), true, 128);
+        let r = s.handle(
+            &mut d,
+            &request(&[0x40, 0x00, 0x20, 0, 0, 0, 0, 0]),
+            true,
+            128,
+        );
         assert_eq!(r[8], 0x80);
-        assert_eq!(u32::from_le_bytes([r[12], r[13], r[14], r[15]]), abort::NO_OBJECT);
+        assert_eq!(
+            u32::from_le_bytes([r[12], r[13], r[14], r[15]]),
+            abort::NO_OBJECT
+        );
     }
 
     #[test]
@@ -280,19 +341,33 @@ mod tests {
         let name = d.config.name.clone().into_bytes();
         let mut s = CoeServer::default();
         let cap = 32; // a small mailbox forces segmentation
-        let r = s.handle(&mut d, &request(&[0x40, 0x08, 0x10, 0, 0, 0, 0, 0]), true, cap);
+        let r = s.handle(
+            &mut d,
+            &request(&[0x40, 0x08, 0x10, 0, 0, 0, 0, 0]),
+            true,
+            cap,
+        );
         assert_eq!(r[8], 0x41);
         let size = u32::from_le_bytes([r[12], r[13], r[14], r[15]]) as usize;
         assert_eq!(size, name.len());
         let mut got = r[16..cap].to_vec();
         let mut toggle = 0u8;
         loop {
-            let r = s.handle(&mut d, &request(&[0x60 | toggle, 0, 0, 0, 0, 0, 0, 0]), true, cap);
+            let r = s.handle(
+                &mut d,
+                &request(&[0x60 | toggle, 0, 0, 0, 0, 0, 0, 0]),
+                true,
+                cap,
+            );
             let len = u16::from_le_bytes([r[0], r[1]]) as usize;
             let cmd = r[8];
             assert_eq!(cmd >> 5, 0, "upload segment response");
             assert_eq!(cmd & 0x10, toggle);
-            let n = if len - 3 == 7 { 7 - ((cmd >> 1) & 7) as usize } else { len - 3 };
+            let n = if len - 3 == 7 {
+                7 - ((cmd >> 1) & 7) as usize
+            } else {
+                len - 3
+            };
             got.extend(&r[9..9 + n]);
             if cmd & 1 == 1 {
                 break;
@@ -315,7 +390,7 @@ mod tests {
         let r = s.handle(&mut d, &req, false, 128);
         assert_eq!(r[8], 0x60);
         // Segment: toggle 0, 4 unused of 7, last.
-        let seg = [0x00 | (4 << 1) | 1, 0x56, 0x34, 0x12, 0, 0, 0, 0];
+        let seg = [(4 << 1) | 1, 0x56, 0x34, 0x12, 0, 0, 0, 0];
         let r = s.handle(&mut d, &request(&seg), false, 128);
         assert_eq!(r[8], 0x20);
         assert_eq!(d.od.u32(0x607A, 0), 0x1234_5678);
@@ -329,6 +404,9 @@ mod tests {
         r[5] = 0x02 | 1 << 4; // EoE
         let reply = s.handle(&mut d, &r, true, 128);
         assert_eq!(reply[5] & 0x0F, TYPE_ERR);
-        assert_eq!(u16::from_le_bytes([reply[8], reply[9]]), MBX_ERR_UNSUPPORTED_PROTOCOL);
+        assert_eq!(
+            u16::from_le_bytes([reply[8], reply[9]]),
+            MBX_ERR_UNSUPPORTED_PROTOCOL
+        );
     }
 }

@@ -91,7 +91,10 @@ impl Drive {
                 let entries: &[MapEntry] = if k == 0 { default } else { &[] };
                 od.insert(pdo, 0, &[entries.len() as u8], RwPreOp, false);
                 for sub in 1..=MAX_ENTRIES {
-                    let v = entries.get(sub as usize - 1).map(|&e| map_value(e)).unwrap_or(0);
+                    let v = entries
+                        .get(sub as usize - 1)
+                        .map(|&e| map_value(e))
+                        .unwrap_or(0);
                     od.insert(pdo, sub, &v.to_le_bytes(), RwPreOp, false);
                 }
             }
@@ -118,7 +121,8 @@ impl Drive {
         od.insert(0x6064, 0, &0i32.to_le_bytes(), Ro, true);
         od.insert(0x606C, 0, &0i32.to_le_bytes(), Ro, true);
         let rated_ma = (config.rated_current_a * 1000.0).round() as u32;
-        let rated_mnm = (config.rated_current_a * config.torque_constant_nm_per_a * 1000.0).round() as u32;
+        let rated_mnm =
+            (config.rated_current_a * config.torque_constant_nm_per_a * 1000.0).round() as u32;
         od.insert(0x6075, 0, &rated_ma.to_le_bytes(), Ro, false);
         od.insert(0x6076, 0, &rated_mnm.to_le_bytes(), Ro, false);
         od.insert(0x6077, 0, &0i16.to_le_bytes(), Ro, true);
@@ -303,8 +307,10 @@ impl Drive {
             .clamp(i16::MIN as f64, i16::MAX as f64) as i16;
         let mode = self.od.u8(0x6060, 0);
         self.od.set(0x6041, 0, &fb.status_word.0.to_le_bytes());
-        self.od.set(0x6064, 0, &clamp_i32(fb.position_m * cpm).to_le_bytes());
-        self.od.set(0x606C, 0, &clamp_i32(fb.velocity_m_s * cpm).to_le_bytes());
+        self.od
+            .set(0x6064, 0, &clamp_i32(fb.position_m * cpm).to_le_bytes());
+        self.od
+            .set(0x606C, 0, &clamp_i32(fb.velocity_m_s * cpm).to_le_bytes());
         self.od.set(0x6078, 0, &per_mille.to_le_bytes());
         self.od.set(0x6077, 0, &per_mille.to_le_bytes());
         self.od.set(0x603F, 0, &fb.error_code.to_le_bytes());
@@ -340,9 +346,15 @@ mod tests {
         d.sdo_write(0x1600, 0, &[0], true).unwrap();
         d.sdo_write(0x1600, 3, &v, true).unwrap();
         d.sdo_write(0x1600, 0, &[3], true).unwrap();
-        assert_eq!(d.assigned_mapping(0x1C12), [(0x6040, 0, 16), (0x607A, 0, 32), (0x6060, 0, 8)]);
+        assert_eq!(
+            d.assigned_mapping(0x1C12),
+            [(0x6040, 0, 16), (0x607A, 0, 32), (0x6060, 0, 8)]
+        );
         // Not in SAFE-OP.
-        assert_eq!(d.sdo_write(0x1600, 0, &[0], false), Err(abort::DEVICE_STATE));
+        assert_eq!(
+            d.sdo_write(0x1600, 0, &[0], false),
+            Err(abort::DEVICE_STATE)
+        );
         // A read-only object is not an output.
         d.sdo_write(0x1600, 0, &[0], true).unwrap();
         let sw = map_value((0x6041, 0, 16)).to_le_bytes();
@@ -376,7 +388,10 @@ mod tests {
         d.encode_inputs(&mut inp);
         assert_eq!(u16::from_le_bytes([inp[0], inp[1]]), 0x1237);
         // 0.75 m × 22 937 600 counts/m = 17 203 200 counts exactly.
-        assert_eq!(i32::from_le_bytes([inp[2], inp[3], inp[4], inp[5]]), 17_203_200);
+        assert_eq!(
+            i32::from_le_bytes([inp[2], inp[3], inp[4], inp[5]]),
+            17_203_200
+        );
     }
 
     #[test]

@@ -230,7 +230,8 @@ impl EscDevice {
                 let (out_b, in_b) = self.drive.activate_mapping();
                 let (a2, l2, _, e2) = self.sm(2);
                 let (a3, l3, _, e3) = self.sm(3);
-                let out_ok = out_b == 0 || (e2 && a2 == layout::OUTPUTS_ADDR && l2 as usize == out_b);
+                let out_ok =
+                    out_b == 0 || (e2 && a2 == layout::OUTPUTS_ADDR && l2 as usize == out_b);
                 let in_ok = in_b == 0 || (e3 && a3 == layout::INPUTS_ADDR && l3 as usize == in_b);
                 if !out_ok {
                     self.fail(code::INVALID_OUTPUT_CONFIG);
@@ -304,7 +305,9 @@ impl EscDevice {
         if start >= layout::MEMORY_SIZE {
             return;
         }
-        let old_sm_status: Vec<u8> = (0..16).map(|n| self.mem[(reg::SM0 + 8 * n + 5) as usize]).collect();
+        let old_sm_status: Vec<u8> = (0..16)
+            .map(|n| self.mem[(reg::SM0 + 8 * n + 5) as usize])
+            .collect();
         for a in start..end {
             if Self::writable(a) {
                 self.mem[a] = data[a - start];
@@ -333,7 +336,11 @@ impl EscDevice {
             self.mailbox_request();
         }
         let out = layout::OUTPUTS_ADDR as usize;
-        if self.state >= AlState::SafeOp && self.image_bytes.0 > 0 && start < out + self.image_bytes.0 && end > out {
+        if self.state >= AlState::SafeOp
+            && self.image_bytes.0 > 0
+            && start < out + self.image_bytes.0
+            && end > out
+        {
             self.outputs_written = true;
             self.last_output_write_ns = Some(now_ns);
             self.watchdog_expired = false;
@@ -358,7 +365,11 @@ impl EscDevice {
         if ctrl & 0x01 != 0 {
             for k in 0..4 {
                 let w = self.eeprom.get(word + k).copied().unwrap_or(0xFFFF);
-                put(&mut self.mem, reg::SII_DATA + 2 * k as u16, &w.to_le_bytes());
+                put(
+                    &mut self.mem,
+                    reg::SII_DATA + 2 * k as u16,
+                    &w.to_le_bytes(),
+                );
             }
         } else if ctrl & 0x02 != 0 {
             let w = get_u16(&self.mem, reg::SII_DATA);
@@ -377,7 +388,11 @@ impl EscDevice {
 
     /// Records the port 1 receive time of the returning frame.
     pub fn latch_port1(&mut self, t_ns: u64) {
-        put(&mut self.mem, reg::DC_TIME_PORT0 + 4, &(t_ns as u32).to_le_bytes());
+        put(
+            &mut self.mem,
+            reg::DC_TIME_PORT0 + 4,
+            &(t_ns as u32).to_le_bytes(),
+        );
     }
 
     /// Local time of this device at `now_ns` for `position`.
@@ -394,7 +409,11 @@ impl EscDevice {
         let target = written.wrapping_add(delay);
         let diff = target.wrapping_sub(own) as i64;
         let offset = get_u64(&self.mem, reg::DC_SYSTEM_TIME_OFFSET).wrapping_add(diff as u64);
-        put(&mut self.mem, reg::DC_SYSTEM_TIME_OFFSET, &offset.to_le_bytes());
+        put(
+            &mut self.mem,
+            reg::DC_SYSTEM_TIME_OFFSET,
+            &offset.to_le_bytes(),
+        );
         let mag = diff.unsigned_abs().min(0x7FFF_FFFF) as u32;
         let d = if diff < 0 { mag | 0x8000_0000 } else { mag };
         put(&mut self.mem, reg::DC_SYSTEM_TIME_DIFF, &d.to_le_bytes());
@@ -406,7 +425,9 @@ impl EscDevice {
         let a = layout::MBX_OUT_ADDR as usize;
         let req = self.mem[a..a + layout::MBX_SIZE as usize].to_vec();
         let pre_op = self.state == AlState::PreOp;
-        let reply = self.coe.handle(&mut self.drive, &req, pre_op, layout::MBX_SIZE as usize);
+        let reply = self
+            .coe
+            .handle(&mut self.drive, &req, pre_op, layout::MBX_SIZE as usize);
         if !reply.is_empty() {
             put(&mut self.mem, layout::MBX_IN_ADDR, &reply);
             self.set_mailbox_full(1, true);
@@ -415,7 +436,14 @@ impl EscDevice {
 
     /// FMMU logical access: the part of `data` at logical `addr` that one
     /// of our FMMUs maps. Returns the working counter increment.
-    pub fn logical(&mut self, kind: Logical, addr: u32, data: &mut [u8], now_ns: u64, position: usize) -> u16 {
+    pub fn logical(
+        &mut self,
+        kind: Logical,
+        addr: u32,
+        data: &mut [u8],
+        now_ns: u64,
+        position: usize,
+    ) -> u16 {
         let mut did_read = false;
         let mut did_write = false;
         for n in 0..8u16 {

@@ -12,6 +12,7 @@ pub mod coe;
 pub mod drive;
 pub mod esc;
 pub mod layout;
+pub mod net;
 pub mod od;
 pub mod plant;
 pub mod segment;

@@ -77,7 +77,10 @@ impl ObjectDictionary {
 
     /// Whether any sub-index of `index` exists.
     pub fn has_object(&self, index: u16) -> bool {
-        self.entries.range((index, 0)..=(index, 255)).next().is_some()
+        self.entries
+            .range((index, 0)..=(index, 255))
+            .next()
+            .is_some()
     }
 
     /// Overwrites a value in place, keeping its length; the application's
@@ -120,6 +123,8 @@ impl ObjectDictionary {
 
     /// Reads a u8 value.
     pub fn u8(&self, index: u16, sub: u8) -> u8 {
-        self.get(index, sub).and_then(|e| e.data.first().copied()).unwrap_or(0)
+        self.get(index, sub)
+            .and_then(|e| e.data.first().copied())
+            .unwrap_or(0)
     }
 }

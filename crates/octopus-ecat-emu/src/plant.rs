@@ -71,11 +71,14 @@ impl FollowerPlant {
 }
 
 impl DriveBus for FollowerPlant {
-    fn exchange(&mut self, commands: &[DriveCommand; AXIS_COUNT], feedback: &mut BusFeedback) -> Result<(), BusError> {
+    fn exchange(
+        &mut self,
+        commands: &[DriveCommand; AXIS_COUNT],
+        feedback: &mut BusFeedback,
+    ) -> Result<(), BusError> {
         let dt = self.period_s;
         let alpha = (dt / self.tau_s).min(1.0);
-        for i in 0..AXIS_COUNT {
-            let c = &commands[i];
+        for (i, c) in commands.iter().enumerate() {
             let fault = self.faults.get(i);
             let dev = &mut self.devices[i];
             if fault {
@@ -86,8 +89,13 @@ impl DriveBus for FollowerPlant {
                 dev.fault_reaction_done();
             }
             let v_old = self.velocity_m_s[i];
-            let driving = dev.state() == Cia402State::OperationEnabled && c.mode == OperationMode::CyclicSyncPosition;
-            let step = if driving { (c.target_position_m - self.position_m[i]) * alpha } else { 0.0 };
+            let driving = dev.state() == Cia402State::OperationEnabled
+                && c.mode == OperationMode::CyclicSyncPosition;
+            let step = if driving {
+                (c.target_position_m - self.position_m[i]) * alpha
+            } else {
+                0.0
+            };
             self.position_m[i] += step;
             self.velocity_m_s[i] = step / dt;
             let accel = (self.velocity_m_s[i] - v_old) / dt;
@@ -102,9 +110,16 @@ impl DriveBus for FollowerPlant {
             let f = &mut feedback.axes[i];
             f.position_m = self.position_m[i];
             f.velocity_m_s = self.velocity_m_s[i];
-            f.current_a = if dev.state().power_stage_on() { force / self.force_per_amp_n } else { 0.0 };
+            f.current_a = if dev.state().power_stage_on() {
+                force / self.force_per_amp_n
+            } else {
+                0.0
+            };
             f.status_word = StatusWord(sw);
-            f.error_code = if matches!(dev.state(), Cia402State::Fault | Cia402State::FaultReactionActive) {
+            f.error_code = if matches!(
+                dev.state(),
+                Cia402State::Fault | Cia402State::FaultReactionActive
+            ) {
                 FOLLOWING_ERROR_CODE
             } else {
                 0

@@ -2,9 +2,9 @@
 //! 0x88A4) in place, as the frame would come back from a real segment,
 //! and the per-cycle call into the plant that moves the drives.
 
+use crate::drive::DriveConfig;
 use crate::esc::{EscDevice, HOP_DELAY_NS, Logical};
 use crate::layout::reg;
-use crate::drive::DriveConfig;
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
 
 /// EtherType of EtherCAT.
@@ -108,7 +108,10 @@ impl Segment {
 
     /// The 18 drives of `desc` (its position scaling and motor data), in
     /// axis order, moving `plant`.
-    pub fn for_robot(desc: &octopus_robot::RobotDescription, plant: Box<dyn DriveBus + Send>) -> Self {
+    pub fn for_robot(
+        desc: &octopus_robot::RobotDescription,
+        plant: Box<dyn DriveBus + Send>,
+    ) -> Self {
         let c = DriveConfig::from_description(&desc.drive);
         let configs = (0..AXIS_COUNT)
             .map(|i| {
@@ -191,7 +194,11 @@ impl Segment {
             }
         }
         self.stats.frames += 1;
-        if self.devices.iter_mut().fold(false, |any, d| d.take_outputs_written() | any) {
+        if self
+            .devices
+            .iter_mut()
+            .fold(false, |any, d| d.take_outputs_written() | any)
+        {
             self.cycle();
         }
         true
@@ -222,15 +229,24 @@ impl Segment {
             let addressed_ap = position_addr == 0;
             let addressed_fp = dev.station_address() == adp;
             match command {
-                cmd::APRD | cmd::FPRD if (command == cmd::APRD && addressed_ap) || (command == cmd::FPRD && addressed_fp) => {
+                cmd::APRD | cmd::FPRD
+                    if (command == cmd::APRD && addressed_ap)
+                        || (command == cmd::FPRD && addressed_fp) =>
+                {
                     dev.read(ado, data, false);
                     *wkc += 1;
                 }
-                cmd::APWR | cmd::FPWR if (command == cmd::APWR && addressed_ap) || (command == cmd::FPWR && addressed_fp) => {
+                cmd::APWR | cmd::FPWR
+                    if (command == cmd::APWR && addressed_ap)
+                        || (command == cmd::FPWR && addressed_fp) =>
+                {
                     dev.write(ado, data, now_ns, i);
                     *wkc += 1;
                 }
-                cmd::APRW | cmd::FPRW if (command == cmd::APRW && addressed_ap) || (command == cmd::FPRW && addressed_fp) => {
+                cmd::APRW | cmd::FPRW
+                    if (command == cmd::APRW && addressed_ap)
+                        || (command == cmd::FPRW && addressed_fp) =>
+                {
                     let w = data.to_vec();
                     dev.read(ado, data, false);
                     dev.write(ado, &w, now_ns, i);
@@ -255,7 +271,11 @@ impl Segment {
                     *wkc += 3;
                 }
                 cmd::ARMW | cmd::FRMW => {
-                    let me = if command == cmd::ARMW { addressed_ap } else { addressed_fp };
+                    let me = if command == cmd::ARMW {
+                        addressed_ap
+                    } else {
+                        addressed_fp
+                    };
                     if me {
                         dev.read(ado, data, false);
                     } else {
@@ -278,7 +298,10 @@ impl Segment {
         // A write to the port-0 receive time latches every port: the frame
         // comes back through port 1 after visiting everything downstream.
         let writes = matches!(command, cmd::BWR | cmd::APWR | cmd::FPWR);
-        if writes && ado <= reg::DC_TIME_PORT0 && ado as usize + data.len() > reg::DC_TIME_PORT0 as usize {
+        if writes
+            && ado <= reg::DC_TIME_PORT0
+            && ado as usize + data.len() > reg::DC_TIME_PORT0 as usize
+        {
             for i in 0..n.saturating_sub(1) {
                 let back = 2 * (n - 1 - i) as u64 * HOP_DELAY_NS;
                 let t = self.devices[i].local_time_at(now_ns, i) + back;
@@ -300,7 +323,11 @@ impl Segment {
                 }
             };
         }
-        if self.plant.exchange(&self.commands, &mut self.feedback).is_err() {
+        if self
+            .plant
+            .exchange(&self.commands, &mut self.feedback)
+            .is_err()
+        {
             self.stats.plant_errors += 1;
         }
         self.stats.cycles += 1;

@@ -47,7 +47,11 @@ pub fn config_checksum(bytes: &[u8]) -> u8 {
     for &b in bytes {
         crc ^= b;
         for _ in 0..8 {
-            crc = if crc & 0x80 != 0 { (crc << 1) ^ 0x07 } else { crc << 1 };
+            crc = if crc & 0x80 != 0 {
+                (crc << 1) ^ 0x07
+            } else {
+                crc << 1
+            };
         }
     }
     crc
@@ -146,8 +150,18 @@ pub fn build_image(
 
     let mut sms = Vec::new();
     for (start, len, control, kind) in [
-        (layout::MBX_OUT_ADDR, layout::MBX_SIZE, layout::SM_CONTROL_MBX_OUT, 1u8),
-        (layout::MBX_IN_ADDR, layout::MBX_SIZE, layout::SM_CONTROL_MBX_IN, 2),
+        (
+            layout::MBX_OUT_ADDR,
+            layout::MBX_SIZE,
+            layout::SM_CONTROL_MBX_OUT,
+            1u8,
+        ),
+        (
+            layout::MBX_IN_ADDR,
+            layout::MBX_SIZE,
+            layout::SM_CONTROL_MBX_IN,
+            2,
+        ),
         (layout::OUTPUTS_ADDR, 0, layout::SM_CONTROL_OUTPUTS, 3),
         (layout::INPUTS_ADDR, 0, layout::SM_CONTROL_INPUTS, 4),
     ] {
@@ -197,14 +211,24 @@ mod tests {
         // One zero byte: 0xFF shifted through 8 rounds of poly 0x07.
         let mut crc: u8 = 0xFF;
         for _ in 0..8 {
-            crc = if crc & 0x80 != 0 { (crc << 1) ^ 0x07 } else { crc << 1 };
+            crc = if crc & 0x80 != 0 {
+                (crc << 1) ^ 0x07
+            } else {
+                crc << 1
+            };
         }
         assert_eq!(config_checksum(&[0]), crc);
     }
 
     #[test]
     fn identity_and_categories_sit_where_etg2010_puts_them() {
-        let w = build_image(Identity::EMULATED, 7, "OCT-CSP", &[(0x6040, 0, 16)], &[(0x6041, 0, 16)]);
+        let w = build_image(
+            Identity::EMULATED,
+            7,
+            "OCT-CSP",
+            &[(0x6040, 0, 16)],
+            &[(0x6041, 0, 16)],
+        );
         assert_eq!(w[4], 7);
         assert_eq!(w[0x08] as u32 | (w[0x09] as u32) << 16, 0x4F43);
         assert_eq!(w[0x0A] as u32 | (w[0x0B] as u32) << 16, 0x0402);

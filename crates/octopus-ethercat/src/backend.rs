@@ -1,0 +1,775 @@
+//! The EtherCAT drive bus: start-up (drive map and identity check, PDO
+//! mapping by SDO in PRE-OP, DC SYNC0, SAFE-OP, OP), the 1 kHz cyclic
+//! exchange with working-counter and AL-state checks, the bad-cycle
+//! budget, AL error acknowledge and re-initialisation after link loss.
+
+use crate::config::{EthercatConfig, PdoEntry};
+use crate::error::EthercatError;
+use crate::image::ImageLayout;
+use crate::links::{EmulatedLink, LinkFaults, RawSocketLink};
+use crate::transport::{Link, Transport, TransportCounts};
+use ethercrab::subdevice_group::{DcConfiguration, HasDc, NoDc, Op, PreOp};
+use ethercrab::{
+    DcSync, MainDevice, MainDeviceConfig, PduStorage, RetryBehaviour, SubDeviceGroup,
+    SubDeviceState, Timeouts,
+};
+use octopus_bus::cia402::{Cia402State, ControlWord, Enabler};
+use octopus_bus::{
+    AXIS_COUNT, AxisId, BusError, BusFeedback, DriveBus, DriveCommand, OperationMode,
+};
+use octopus_ecat_emu::Segment;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Most SubDevices a segment may have (18 drives plus room to detect extras).
+pub const MAX_SUBDEVICES: usize = 32;
+/// Process image capacity (bytes).
+pub const MAX_PDI: usize = 1024;
+const MAX_FRAMES: usize = 16;
+const OP_STATE: u16 = 0x08;
+const MAX_PDU_DATA: usize = PduStorage::element_size(1100);
+
+type Storage = PduStorage<MAX_FRAMES, MAX_PDU_DATA>;
+type Group<S, DC> = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, ethercrab::DefaultLock, S, DC>;
+
+enum RunningGroup {
+    Dc(Group<Op, HasDc>),
+    NoDc(Group<Op, NoDc>),
+}
+
+macro_rules! with_group {
+    ($g:expr, $name:ident => $body:expr) => {
+        match $g {
+            RunningGroup::Dc($name) => $body,
+            RunningGroup::NoDc($name) => $body,
+        }
+    };
+}
+
+/// Where the backend is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BusState {
+    /// Cyclic exchange running, every drive in OP.
+    Running,
+    /// A drive left OP (AL error); acknowledge and return to OP pending.
+    DriveNotOperational,
+    /// Frames are not getting through (link down, bad-cycle budget spent).
+    LinkLost,
+}
+
+/// Counters of the cyclic exchange.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CycleStats {
+    /// Exchanges done.
+    pub cycles: u64,
+    /// Cycles without a valid reply or with a wrong working counter.
+    pub bad_cycles: u64,
+    /// Bad cycles ridden through on the last feedback.
+    pub ridden_through: u64,
+    /// Longest run of consecutive bad cycles.
+    pub longest_bad_run: u32,
+    /// AL errors acknowledged.
+    pub al_acknowledged: u64,
+    /// Re-initialisations done.
+    pub reinits: u64,
+}
+
+/// The EtherCAT backend.
+pub struct EthercatBus {
+    config: EthercatConfig,
+    maindevice: &'static MainDevice<'static>,
+    transport: Transport,
+    group: Option<RunningGroup>,
+    layout: ImageLayout,
+    interface: String,
+    state: BusState,
+    last_feedback: BusFeedback,
+    consecutive_bad: u32,
+    stats: CycleStats,
+    expected_wkc: u16,
+    last_recovery: Option<Instant>,
+    bad_axis: Option<AxisId>,
+}
+
+impl std::fmt::Debug for EthercatBus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EthercatBus")
+            .field("interface", &self.interface)
+            .field("state", &self.state)
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+fn bus_err(during: &str) -> impl Fn(ethercrab::error::Error) -> EthercatError + '_ {
+    move |e| EthercatError::Bus {
+        during: during.to_string(),
+        message: e.to_string(),
+    }
+}
+
+impl EthercatBus {
+    /// Opens network interface `interface` and brings the segment up.
+    pub fn open(
+        config: EthercatConfig,
+        desc: &octopus_robot::RobotDescription,
+        interface: &str,
+    ) -> Result<Self, EthercatError> {
+        let link = RawSocketLink::open(interface).map_err(|source| EthercatError::Interface {
+            interface: interface.to_string(),
+            source,
+        })?;
+        Self::start(config, desc, Box::new(link))
+    }
+
+    /// Connects to an emulated `segment` in this process (frames pass
+    /// through ethercrab's PduTx/PduRx, no network). `faults` injects link
+    /// faults.
+    pub fn in_process(
+        config: EthercatConfig,
+        desc: &octopus_robot::RobotDescription,
+        segment: Arc<Mutex<Segment>>,
+        faults: Arc<LinkFaults>,
+    ) -> Result<Self, EthercatError> {
+        Self::start(config, desc, Box::new(EmulatedLink::new(segment, faults)))
+    }
+
+    /// Brings the segment on `link` up to OP with the configured mapping.
+    ///
+    /// ethercrab needs its frame storage for the whole program: each
+    /// started backend leaks about 20 KiB for it.
+    pub fn start(
+        config: EthercatConfig,
+        desc: &octopus_robot::RobotDescription,
+        link: Box<dyn Link>,
+    ) -> Result<Self, EthercatError> {
+        config.validate("ethercat configuration")?;
+        let interface = link.name();
+        let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
+        let (tx, rx, pdu_loop) = storage.try_split().map_err(|()| EthercatError::Bus {
+            during: "setup".into(),
+            message: "frame storage already in use".into(),
+        })?;
+        let transport =
+            Transport::spawn(tx, rx, link).map_err(|source| EthercatError::Interface {
+                interface: interface.clone(),
+                source,
+            })?;
+        let maindevice: &'static MainDevice<'static> = Box::leak(Box::new(MainDevice::new(
+            pdu_loop,
+            Timeouts {
+                state_transition: Duration::from_secs_f64(config.state_transition_timeout_s),
+                pdu: Duration::from_micros(config.pdu_timeout_us),
+                mailbox_response: Duration::from_millis(config.mailbox_timeout_ms),
+                mailbox_echo: Duration::from_millis(config.mailbox_timeout_ms),
+                eeprom: Duration::from_millis(config.mailbox_timeout_ms),
+                wait_loop_delay: Duration::from_micros(200),
+            },
+            MainDeviceConfig {
+                dc_static_sync_iterations: config.dc_static_sync_iterations,
+                retry_behaviour: RetryBehaviour::None,
+            },
+        )));
+        let counts_per_m = config.counts_per_m.unwrap_or(desc.drive.counts_per_m);
+        let layout = ImageLayout::new(&config, counts_per_m);
+        let mut bus = EthercatBus {
+            config,
+            maindevice,
+            transport,
+            group: None,
+            layout,
+            interface,
+            state: BusState::LinkLost,
+            last_feedback: BusFeedback::default(),
+            consecutive_bad: 0,
+            stats: CycleStats::default(),
+            expected_wkc: 3 * AXIS_COUNT as u16,
+            last_recovery: None,
+            bad_axis: None,
+        };
+        if let Err(e) = bus.bring_up() {
+            return Err(bus.with_link_counts(e));
+        }
+        Ok(bus)
+    }
+
+    /// Appends the transport's frame counts to a bus error (helps tell a
+    /// dead link from a silent drive).
+    fn with_link_counts(&self, mut e: EthercatError) -> EthercatError {
+        if let EthercatError::Bus { message, .. } | EthercatError::Sdo { message, .. } = &mut e {
+            let c = self.transport.stats();
+            message.push_str(&format!(
+                " (link {}: {} frames sent, {} replies, {} refused, {} ignored, {} send errors, longest transport stall {} us)",
+                self.interface, c.sent, c.received, c.rejected, c.ignored, c.send_errors, c.max_pass_gap_us
+            ));
+        }
+        e
+    }
+
+    fn slot(&self, k: usize) -> (AxisId, u16) {
+        let d = &self.config.drives[k];
+        (d.axis(), d.position)
+    }
+
+    /// Init → PRE-OP (check map, map PDOs) → SAFE-OP → OP.
+    fn bring_up(&mut self) -> Result<(), EthercatError> {
+        self.group = None;
+        let md = self.maindevice;
+        let mut group: Group<PreOp, NoDc> = async_io::block_on(
+            md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now),
+        )
+        .map_err(bus_err("init (INIT -> PRE-OP)"))?;
+        self.check_drive_map(&group)?;
+        let use_dc = self.config.dc_sync0;
+        let mut any_dc = false;
+        if use_dc {
+            for mut sd in group.iter_mut(md) {
+                if sd.dc_support().any() {
+                    sd.set_dc_sync(DcSync::Sync0);
+                    any_dc = true;
+                }
+            }
+        }
+        for k in 0..AXIS_COUNT {
+            self.configure_pdos(&group, k, any_dc)?;
+        }
+        let group = async_io::block_on(group.into_pre_op_pdi(md))
+            .map_err(bus_err("process data configuration"))?;
+        for k in 0..AXIS_COUNT {
+            let (axis, position) = self.slot(k);
+            let sd = group
+                .subdevice(md, position as usize)
+                .map_err(bus_err("drive lookup"))?;
+            let (o, i) = (sd.outputs_raw().len(), sd.inputs_raw().len());
+            for (direction, expected, got) in [
+                ("output", self.layout.out_bytes, o),
+                ("input", self.layout.in_bytes, i),
+            ] {
+                if expected != got {
+                    return Err(EthercatError::ImageSize {
+                        axis,
+                        position,
+                        direction,
+                        expected,
+                        got,
+                    });
+                }
+            }
+        }
+        let period = Duration::from_secs_f64(self.config.cycle_period_s);
+        let running = if any_dc {
+            let g = async_io::block_on(group.configure_dc_sync(
+                md,
+                DcConfiguration {
+                    start_delay: Duration::from_millis(100),
+                    sync0_period: period,
+                    sync0_shift: Duration::ZERO,
+                },
+            ))
+            .map_err(bus_err("DC SYNC0 configuration"))?;
+            let g = async_io::block_on(g.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
+            let g = async_io::block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
+            RunningGroup::Dc(g)
+        } else {
+            let g =
+                async_io::block_on(group.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
+            let g = async_io::block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
+            RunningGroup::NoDc(g)
+        };
+        self.group = Some(running);
+        self.wait_all_op()?;
+        self.state = BusState::Running;
+        self.consecutive_bad = 0;
+        Ok(())
+    }
+
+    fn check_drive_map(&self, group: &Group<PreOp, NoDc>) -> Result<(), EthercatError> {
+        let md = self.maindevice;
+        let found = group.len();
+        for d in &self.config.drives {
+            if d.position as usize >= found {
+                return Err(EthercatError::MissingDrive {
+                    axis: d.axis(),
+                    position: d.position,
+                    found,
+                });
+            }
+            let sd = group
+                .subdevice(md, d.position as usize)
+                .map_err(bus_err("drive lookup"))?;
+            let id = sd.identity();
+            if id.vendor_id != d.vendor_id || id.product_id != d.product_code {
+                return Err(EthercatError::WrongIdentity {
+                    axis: d.axis(),
+                    position: d.position,
+                    name: sd.name().to_string(),
+                    vendor_id: id.vendor_id,
+                    product_code: id.product_id,
+                    expected_vendor_id: d.vendor_id,
+                    expected_product_code: d.product_code,
+                });
+            }
+        }
+        for position in 0..found {
+            if !self
+                .config
+                .drives
+                .iter()
+                .any(|d| d.position as usize == position)
+            {
+                let sd = group
+                    .subdevice(md, position)
+                    .map_err(bus_err("drive lookup"))?;
+                let id = sd.identity();
+                return Err(EthercatError::ExtraDevice {
+                    position: position as u16,
+                    name: sd.name().to_string(),
+                    vendor_id: id.vendor_id,
+                    product_code: id.product_id,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn configure_pdos(
+        &self,
+        group: &Group<PreOp, NoDc>,
+        k: usize,
+        dc: bool,
+    ) -> Result<(), EthercatError> {
+        let md = self.maindevice;
+        let (axis, position) = self.slot(k);
+        let sd = group
+            .subdevice(md, position as usize)
+            .map_err(bus_err("drive lookup"))?;
+        let sdo_err = |index: u16, sub: u8| {
+            move |e: ethercrab::error::Error| EthercatError::Sdo {
+                axis,
+                position,
+                action: "write",
+                index,
+                sub,
+                message: e.to_string(),
+            }
+        };
+        macro_rules! w {
+            ($index:expr, $sub:expr, $v:expr) => {
+                async_io::block_on(sd.sdo_write($index, $sub, $v)).map_err(sdo_err($index, $sub))?
+            };
+        }
+        let map = |assign: u16, pdo: u16, entries: &[PdoEntry]| -> Result<(), EthercatError> {
+            w!(assign, 0, 0u8);
+            w!(pdo, 0, 0u8);
+            for (i, e) in entries.iter().enumerate() {
+                w!(pdo, i as u8 + 1, e.mapping_value());
+            }
+            w!(pdo, 0, entries.len() as u8);
+            w!(assign, 1, pdo);
+            w!(assign, 0, 1u8);
+            Ok(())
+        };
+        map(0x1C12, 0x1600, &self.config.rx_pdo)?;
+        map(0x1C13, 0x1A00, &self.config.tx_pdo)?;
+        // CSP; set by SDO too so drives whose RxPDO lacks 0x6060 are in CSP.
+        w!(0x6060, 0, OperationMode::CyclicSyncPosition as i8 as u8);
+        if dc {
+            // Sync mode 2: synchronised with SYNC0.
+            w!(0x1C32, 1, 2u16);
+            w!(0x1C32, 2, (self.config.cycle_period_s * 1e9).round() as u32);
+        }
+        Ok(())
+    }
+
+    fn tx_rx(&self) -> Result<ethercrab::TxRxResponse<MAX_SUBDEVICES>, ethercrab::error::Error> {
+        let md = self.maindevice;
+        let g = self
+            .group
+            .as_ref()
+            .ok_or(ethercrab::error::Error::Internal)?;
+        with_group!(g, g => async_io::block_on(g.tx_rx(md)))
+    }
+
+    fn wait_all_op(&mut self) -> Result<(), EthercatError> {
+        let deadline =
+            Instant::now() + Duration::from_secs_f64(self.config.state_transition_timeout_s);
+        loop {
+            match self.tx_rx() {
+                Ok(r) if r.all_op() => return Ok(()),
+                Ok(_) | Err(ethercrab::error::Error::Timeout(_)) => {}
+                Err(e) => return Err(bus_err("SAFE-OP -> OP")(e)),
+            }
+            if Instant::now() > deadline {
+                return Err(EthercatError::Bus {
+                    during: "SAFE-OP -> OP".into(),
+                    message: format!(
+                        "not all drives in OP after {} s",
+                        self.config.state_transition_timeout_s
+                    ),
+                });
+            }
+            std::thread::sleep(Duration::from_secs_f64(self.config.cycle_period_s));
+        }
+    }
+
+    /// Where the backend is.
+    pub fn state(&self) -> BusState {
+        self.state
+    }
+
+    /// Cycle counters.
+    pub fn stats(&self) -> CycleStats {
+        self.stats
+    }
+
+    /// Transport counters (frames sent, received, refused).
+    pub fn transport_stats(&self) -> TransportCounts {
+        self.transport.stats()
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &EthercatConfig {
+        &self.config
+    }
+
+    /// Reads an object of one axis's drive by SDO (any state; mailbox
+    /// traffic shares the bus with the cyclic frames).
+    pub fn sdo_read_u32(&self, axis: AxisId, index: u16, sub: u8) -> Result<u32, EthercatError> {
+        self.sdo(axis, index, sub, "read", None)
+            .map(|v| v.unwrap_or(0))
+    }
+
+    /// Writes a u32 object of one axis's drive by SDO.
+    pub fn sdo_write_u32(
+        &self,
+        axis: AxisId,
+        index: u16,
+        sub: u8,
+        value: u32,
+    ) -> Result<(), EthercatError> {
+        self.sdo(axis, index, sub, "write", Some(value)).map(|_| ())
+    }
+
+    fn sdo(
+        &self,
+        axis: AxisId,
+        index: u16,
+        sub: u8,
+        action: &'static str,
+        value: Option<u32>,
+    ) -> Result<Option<u32>, EthercatError> {
+        let position = self.config.drives[axis.index()].position;
+        let g = self.group.as_ref().ok_or_else(|| EthercatError::Bus {
+            during: "SDO".into(),
+            message: "bus not running".into(),
+        })?;
+        let md = self.maindevice;
+        let err = |e: ethercrab::error::Error| EthercatError::Sdo {
+            axis,
+            position,
+            action,
+            index,
+            sub,
+            message: e.to_string(),
+        };
+        with_group!(g, g => {
+            let sd = g.subdevice(md, position as usize).map_err(bus_err("drive lookup"))?;
+            match value {
+                Some(v) => async_io::block_on(sd.sdo_write(index, sub, v)).map(|_| None).map_err(err),
+                None => async_io::block_on(sd.sdo_read::<u32>(index, sub)).map(Some).map_err(err),
+            }
+        })
+    }
+
+    /// Walks every drive to "operation enabled" with the CiA 402 enable
+    /// sequence (fault reset included), holding each at its actual
+    /// position, pacing at the cycle period. Errors name the drive and the
+    /// state it is stuck in.
+    pub fn enable(&mut self) -> Result<(), EthercatError> {
+        let mut enablers = [Enabler::new(); AXIS_COUNT];
+        let timeout_s = self.config.enable_timeout_s;
+        let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
+        let mut fb = self.last_feedback;
+        self.exchange(&self.hold(ControlWord::DISABLE_VOLTAGE, &fb), &mut fb)?;
+        loop {
+            let mut cmds = [DriveCommand::default(); AXIS_COUNT];
+            let mut all = true;
+            for i in 0..AXIS_COUNT {
+                let s = enablers[i].step(fb.axes[i].status_word);
+                all &= s.enabled;
+                cmds[i] = DriveCommand {
+                    target_position_m: fb.axes[i].position_m,
+                    control_word: s.control_word,
+                    mode: OperationMode::CyclicSyncPosition,
+                };
+            }
+            if all {
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                let i = (0..AXIS_COUNT)
+                    .find(|&i| fb.axes[i].status_word.state() != Cia402State::OperationEnabled)
+                    .unwrap_or(0);
+                return Err(EthercatError::EnableTimeout {
+                    axis: AxisId::from_index(i).expect("index < 18"),
+                    state: fb.axes[i].status_word.state(),
+                    status_word: fb.axes[i].status_word.0,
+                    error_code: fb.axes[i].error_code,
+                    timeout_s,
+                });
+            }
+            self.exchange(&cmds, &mut fb)?;
+            std::thread::sleep(Duration::from_secs_f64(self.config.cycle_period_s));
+        }
+    }
+
+    /// Commands every drive to hold its last position with control word `cw`.
+    pub fn hold(&self, cw: ControlWord, fb: &BusFeedback) -> [DriveCommand; AXIS_COUNT] {
+        std::array::from_fn(|i| DriveCommand {
+            target_position_m: fb.axes[i].position_m,
+            control_word: cw,
+            mode: OperationMode::CyclicSyncPosition,
+        })
+    }
+
+    /// Disables every drive (power stage off) within `cycles` cycles;
+    /// errors name a drive still powered.
+    pub fn disable(&mut self, cycles: u32) -> Result<(), EthercatError> {
+        let mut fb = self.last_feedback;
+        for _ in 0..cycles {
+            let cmds = self.hold(ControlWord::DISABLE_VOLTAGE, &fb);
+            self.exchange(&cmds, &mut fb)?;
+            if fb
+                .axes
+                .iter()
+                .all(|a| !a.status_word.state().power_stage_on())
+            {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_secs_f64(self.config.cycle_period_s));
+        }
+        let i = fb
+            .axes
+            .iter()
+            .position(|a| a.status_word.state().power_stage_on())
+            .unwrap_or(0);
+        Err(EthercatError::EnableTimeout {
+            axis: AxisId::from_index(i).expect("index < 18"),
+            state: fb.axes[i].status_word.state(),
+            status_word: fb.axes[i].status_word.0,
+            error_code: fb.axes[i].error_code,
+            timeout_s: cycles as f64 * self.config.cycle_period_s,
+        })
+    }
+
+    /// Tries to return to [`BusState::Running`]: acknowledges AL errors and
+    /// requests OP again for drives that left it, or re-initialises the
+    /// segment after a link loss. Drives come back disabled: the controller
+    /// must run the enable sequence again before the robot moves.
+    pub fn recover(&mut self) -> Result<(), EthercatError> {
+        self.last_recovery = Some(Instant::now());
+        match self.state {
+            BusState::Running => Ok(()),
+            BusState::DriveNotOperational => {
+                if self.acknowledge_al_errors().is_err() {
+                    self.stats.reinits += 1;
+                    return self.bring_up();
+                }
+                self.wait_all_op()?;
+                self.state = BusState::Running;
+                self.consecutive_bad = 0;
+                Ok(())
+            }
+            BusState::LinkLost => {
+                if !self.transport.link_up() {
+                    return Err(EthercatError::Exchange(BusError::LinkDown {
+                        interface: self.interface.clone(),
+                    }));
+                }
+                self.stats.reinits += 1;
+                self.bring_up()
+            }
+        }
+    }
+
+    fn acknowledge_al_errors(&mut self) -> Result<(), EthercatError> {
+        let md = self.maindevice;
+        let g = self.group.as_ref().ok_or_else(|| EthercatError::Bus {
+            during: "AL acknowledge".into(),
+            message: "bus not running".into(),
+        })?;
+        let mut acked = 0;
+        for d in &self.config.drives {
+            with_group!(g, g => {
+                let sd = g.subdevice(md, d.position as usize).map_err(bus_err("drive lookup"))?;
+                let status: u16 = async_io::block_on(sd.register_read(0x0130u16)).map_err(bus_err("AL status read"))?;
+                if status & 0x0F != OP_STATE || status & 0x10 != 0 {
+                    // ethercrab's group transitions do not set the
+                    // acknowledge bit: write it ourselves, then ask for OP.
+                    let current = status & 0x0F;
+                    async_io::block_on(sd.register_write(0x0120u16, current | 0x10)).map_err(bus_err("AL acknowledge"))?;
+                    async_io::block_on(sd.register_write(0x0120u16, OP_STATE)).map_err(bus_err("AL request OP"))?;
+                    acked += 1;
+                }
+            });
+        }
+        self.stats.al_acknowledged += acked;
+        Ok(())
+    }
+
+    fn al_status(&self, position: u16) -> (u16, u16) {
+        let md = self.maindevice;
+        let Some(g) = self.group.as_ref() else {
+            return (0, 0);
+        };
+        with_group!(g, g => {
+            let Ok(sd) = g.subdevice(md, position as usize) else { return (0, 0) };
+            let s: u16 = async_io::block_on(sd.register_read(0x0130u16)).unwrap_or(0);
+            let c: u16 = async_io::block_on(sd.register_read(0x0134u16)).unwrap_or(0);
+            (s, c)
+        })
+    }
+
+    fn bad_cycle(&mut self, err: BusError, feedback: &mut BusFeedback) -> Result<(), BusError> {
+        self.stats.bad_cycles += 1;
+        self.consecutive_bad += 1;
+        self.stats.longest_bad_run = self.stats.longest_bad_run.max(self.consecutive_bad);
+        *feedback = self.last_feedback;
+        if self.consecutive_bad <= self.config.bad_cycle_budget {
+            self.stats.ridden_through += 1;
+            return Ok(());
+        }
+        self.state = BusState::LinkLost;
+        if !self.transport.link_up() {
+            return Err(BusError::LinkDown {
+                interface: self.interface.clone(),
+            });
+        }
+        Err(err)
+    }
+
+    fn state_name(s: u16) -> String {
+        let base = match s & 0x0F {
+            1 => "INIT",
+            2 => "PRE-OP",
+            3 => "BOOT",
+            4 => "SAFE-OP",
+            8 => "OP",
+            _ => "unknown",
+        };
+        if s & 0x10 != 0 {
+            format!("{base} + error")
+        } else {
+            base.to_string()
+        }
+    }
+}
+
+impl DriveBus for EthercatBus {
+    fn exchange(
+        &mut self,
+        commands: &[DriveCommand; AXIS_COUNT],
+        feedback: &mut BusFeedback,
+    ) -> Result<(), BusError> {
+        self.stats.cycles += 1;
+        if self.state != BusState::Running {
+            let due = self
+                .last_recovery
+                .is_none_or(|t| t.elapsed() > Duration::from_millis(200));
+            if self.config.auto_reinit && due && self.recover().is_ok() {
+                // Back in OP; continue with this cycle.
+            } else {
+                *feedback = self.last_feedback;
+                return Err(match (self.state, self.bad_axis) {
+                    (BusState::DriveNotOperational, Some(axis)) => {
+                        let (s, code) = self.al_status(self.config.drives[axis.index()].position);
+                        BusError::DriveBusState {
+                            axis,
+                            state: Self::state_name(s),
+                            al_status_code: code,
+                        }
+                    }
+                    _ if !self.transport.link_up() => BusError::LinkDown {
+                        interface: self.interface.clone(),
+                    },
+                    _ => BusError::Backend(format!(
+                        "EtherCAT segment on {} not running",
+                        self.interface
+                    )),
+                });
+            }
+        }
+        let md = self.maindevice;
+        if let Some(g) = self.group.as_ref() {
+            for (k, d) in self.config.drives.iter().enumerate() {
+                with_group!(g, g => {
+                    if let Ok(sd) = g.subdevice(md, d.position as usize) {
+                        let mut out = sd.outputs_raw_mut();
+                        self.layout.encode(&commands[k], self.config.position_offset_m[k], &mut out);
+                    }
+                });
+            }
+        }
+        let resp = match self.tx_rx() {
+            Ok(r) => r,
+            Err(ethercrab::error::Error::Timeout(_)) => {
+                return self.bad_cycle(
+                    BusError::Timeout {
+                        timeout_us: self.config.pdu_timeout_us,
+                    },
+                    feedback,
+                );
+            }
+            Err(e) => {
+                return self.bad_cycle(
+                    BusError::Backend(format!("EtherCAT exchange: {e}")),
+                    feedback,
+                );
+            }
+        };
+        // A drive that is not in OP does not follow its targets: report it
+        // at once (no ride-through).
+        for (k, d) in self.config.drives.iter().enumerate() {
+            let st = resp.subdevice_states.get(d.position as usize).copied();
+            if st != Some(SubDeviceState::Op) {
+                let axis = AxisId::from_index(k).expect("index < 18");
+                self.state = BusState::DriveNotOperational;
+                self.bad_axis = Some(axis);
+                self.last_recovery = Some(Instant::now());
+                let (s, code) = self.al_status(d.position);
+                *feedback = self.last_feedback;
+                return Err(BusError::DriveBusState {
+                    axis,
+                    state: Self::state_name(s),
+                    al_status_code: code,
+                });
+            }
+        }
+        if resp.working_counter != self.expected_wkc {
+            return self.bad_cycle(
+                BusError::WorkingCounter {
+                    expected: self.expected_wkc,
+                    got: resp.working_counter,
+                },
+                feedback,
+            );
+        }
+        if let Some(g) = self.group.as_ref() {
+            for (k, d) in self.config.drives.iter().enumerate() {
+                with_group!(g, g => {
+                    if let Ok(sd) = g.subdevice(md, d.position as usize) {
+                        let inp = sd.inputs_raw();
+                        feedback.axes[k] = self.layout.decode(&inp, self.config.position_offset_m[k]);
+                    }
+                });
+            }
+        }
+        self.last_feedback = *feedback;
+        self.consecutive_bad = 0;
+        Ok(())
+    }
+
+    fn cycle_period_s(&self) -> f64 {
+        self.config.cycle_period_s
+    }
+}

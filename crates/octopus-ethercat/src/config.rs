@@ -1,0 +1,367 @@
+//! Backend configuration (TOML `[ethercat]` table): drive map, process data
+//! mapping and scaling, timing and fault budgets. Defaults are the real
+//! robot's where known; see each field.
+
+use octopus_bus::{AXIS_COUNT, AxisId};
+use serde::Deserialize;
+use std::path::Path;
+
+/// One PDO entry: object index, sub-index and length in bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PdoEntry {
+    /// Object index, e.g. 0x6040.
+    pub index: u16,
+    /// Sub-index.
+    #[serde(default)]
+    pub sub: u8,
+    /// Length in bits.
+    pub bits: u8,
+}
+
+impl PdoEntry {
+    const fn new(index: u16, sub: u8, bits: u8) -> Self {
+        PdoEntry { index, sub, bits }
+    }
+
+    /// The value written to a mapping object's sub-index (CiA 301).
+    pub fn mapping_value(self) -> u32 {
+        (self.index as u32) << 16 | (self.sub as u32) << 8 | self.bits as u32
+    }
+}
+
+/// Where the drive reports its motor current.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CurrentSource {
+    /// 0x6078 current actual value.
+    CurrentActual,
+    /// 0x6077 torque actual value (converted with the scale).
+    TorqueActual,
+}
+
+impl CurrentSource {
+    /// The object index.
+    pub fn index(self) -> u16 {
+        match self {
+            CurrentSource::CurrentActual => 0x6078,
+            CurrentSource::TorqueActual => 0x6077,
+        }
+    }
+}
+
+/// Where one axis sits on the bus and what it must be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveSlot {
+    /// Leg 1–6.
+    pub leg: u8,
+    /// Actuator 1–3.
+    pub actuator: u8,
+    /// SubDevice position in the line (0 = nearest the MainDevice).
+    pub position: u16,
+    /// Expected vendor ID.
+    pub vendor_id: u32,
+    /// Expected product code.
+    pub product_code: u32,
+}
+
+impl DriveSlot {
+    /// The axis.
+    pub fn axis(&self) -> AxisId {
+        AxisId {
+            leg: self.leg,
+            actuator: self.actuator,
+        }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: {source}")]
+    Io {
+        /// The file.
+        file: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// TOML syntax or schema error.
+    #[error("{file}: {message}")]
+    Parse {
+        /// The file.
+        file: String,
+        /// The parser's message (names the key).
+        message: String,
+    },
+    /// A rule about the values was broken.
+    #[error("{file}: ethercat.{key}: {rule}")]
+    Invalid {
+        /// The file.
+        file: String,
+        /// The key.
+        key: String,
+        /// The rule broken.
+        rule: String,
+    },
+}
+
+/// The EtherCAT backend configuration.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EthercatConfig {
+    /// Control period (s). The robot runs at 1 kHz.
+    pub cycle_period_s: f64,
+    /// Reply timeout of one bus frame (µs). Default 900: a reply later than
+    /// 0.9 of a 1 kHz cycle counts as lost.
+    pub pdu_timeout_us: u64,
+    /// Timeout of each AL state transition at start-up (s).
+    pub state_transition_timeout_s: f64,
+    /// Timeout of mailbox (SDO) replies (ms).
+    pub mailbox_timeout_ms: u64,
+    /// Time allowed for all drives to reach "operation enabled" (s).
+    pub enable_timeout_s: f64,
+    /// Consecutive bad cycles (lost/late frame, wrong working counter)
+    /// ridden through on the last feedback before the bus reports an error
+    /// and the controller's safety reaction takes over. 3 ms at 1 kHz.
+    pub bad_cycle_budget: u32,
+    /// Distributed clocks: SYNC0 at the cycle on drives that support it.
+    pub dc_sync0: bool,
+    /// Static drift compensation frames at start-up (ethercrab default 10 000).
+    pub dc_static_sync_iterations: u32,
+    /// Re-initialise the segment automatically once the link is back.
+    pub auto_reinit: bool,
+    /// Position scaling (counts per metre); None: the robot description's.
+    pub counts_per_m: Option<f64>,
+    /// Actuator length at zero counts (m), per axis index.
+    pub position_offset_m: [f64; AXIS_COUNT],
+    /// Which object carries the current.
+    pub current_source: CurrentSource,
+    /// Amperes per unit of the current object. 0x6078 is in per-mille of
+    /// the rated current: 2.6 A / 1000 for the robot's 400 W servos
+    /// (assumed rating, see docs/robot-iii.md).
+    pub current_scale_a_per_unit: f64,
+    /// RxPDO 0x1600 entries (outputs).
+    pub rx_pdo: Vec<PdoEntry>,
+    /// TxPDO 0x1A00 entries (inputs).
+    pub tx_pdo: Vec<PdoEntry>,
+    /// The 18 drives. Default: axis index k at position k with the
+    /// emulated drive's identity; the real drives' identity must be set
+    /// here (the robot's drive model is not published).
+    pub drives: Vec<DriveSlot>,
+}
+
+/// The default outputs: control word, target position, mode of operation.
+pub const DEFAULT_RX_PDO: [PdoEntry; 3] = [
+    PdoEntry::new(0x6040, 0, 16),
+    PdoEntry::new(0x607A, 0, 32),
+    PdoEntry::new(0x6060, 0, 8),
+];
+
+/// The default inputs: status word, position, velocity, current, error code.
+pub const DEFAULT_TX_PDO: [PdoEntry; 5] = [
+    PdoEntry::new(0x6041, 0, 16),
+    PdoEntry::new(0x6064, 0, 32),
+    PdoEntry::new(0x606C, 0, 32),
+    PdoEntry::new(0x6078, 0, 16),
+    PdoEntry::new(0x603F, 0, 16),
+];
+
+impl Default for EthercatConfig {
+    fn default() -> Self {
+        EthercatConfig {
+            cycle_period_s: 0.001,
+            pdu_timeout_us: 900,
+            state_transition_timeout_s: 5.0,
+            mailbox_timeout_ms: 100,
+            enable_timeout_s: 1.0,
+            bad_cycle_budget: 3,
+            dc_sync0: true,
+            dc_static_sync_iterations: 10_000,
+            auto_reinit: true,
+            counts_per_m: None,
+            position_offset_m: [0.0; AXIS_COUNT],
+            current_source: CurrentSource::CurrentActual,
+            current_scale_a_per_unit: 2.6 / 1000.0,
+            rx_pdo: DEFAULT_RX_PDO.to_vec(),
+            tx_pdo: DEFAULT_TX_PDO.to_vec(),
+            drives: AxisId::all()
+                .map(|a| DriveSlot {
+                    leg: a.leg,
+                    actuator: a.actuator,
+                    position: a.index() as u16,
+                    vendor_id: 0x0000_4F43,
+                    product_code: 0x0000_0402,
+                })
+                .collect(),
+        }
+    }
+}
+
+#[derive(Deserialize)]
+struct File {
+    #[serde(default)]
+    ethercat: EthercatConfig,
+}
+
+impl EthercatConfig {
+    /// Loads the `[ethercat]` table of a TOML file (missing keys: defaults).
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &file)
+    }
+
+    /// Parses TOML text; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let f: File = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_string(),
+            message: e.to_string(),
+        })?;
+        f.ethercat.validate(file)?;
+        Ok(f.ethercat)
+    }
+
+    /// Checks the rules every configuration must satisfy.
+    pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, rule: String| ConfigError::Invalid {
+            file: file.to_string(),
+            key: key.to_string(),
+            rule,
+        };
+        if !(self.cycle_period_s > 0.0 && self.cycle_period_s <= 0.1) {
+            return Err(bad(
+                "cycle_period_s",
+                format!("{} is not in (0, 0.1] s", self.cycle_period_s),
+            ));
+        }
+        if self.pdu_timeout_us == 0 {
+            return Err(bad("pdu_timeout_us", "must be > 0".into()));
+        }
+        if !(self.current_scale_a_per_unit.is_finite() && self.current_scale_a_per_unit != 0.0) {
+            return Err(bad(
+                "current_scale_a_per_unit",
+                "must be finite and non-zero".into(),
+            ));
+        }
+        if let Some(c) = self.counts_per_m {
+            if !(c.is_finite() && c > 0.0) {
+                return Err(bad("counts_per_m", format!("{c} must be finite and > 0")));
+            }
+        }
+        if self.drives.len() != AXIS_COUNT {
+            return Err(bad(
+                "drives",
+                format!(
+                    "{} drives listed, the robot has {AXIS_COUNT}",
+                    self.drives.len()
+                ),
+            ));
+        }
+        let mut seen_axis = [false; AXIS_COUNT];
+        let mut positions = std::collections::BTreeSet::new();
+        for (i, d) in self.drives.iter().enumerate() {
+            let key = format!("drives[{i}]");
+            if !(1..=6).contains(&d.leg) || !(1..=3).contains(&d.actuator) {
+                return Err(bad(
+                    &key,
+                    format!(
+                        "leg {} actuator {} is not an axis (legs 1-6, actuators 1-3)",
+                        d.leg, d.actuator
+                    ),
+                ));
+            }
+            let k = d.axis().index();
+            if std::mem::replace(&mut seen_axis[k], true) {
+                return Err(bad(&key, format!("{} is listed twice", d.axis())));
+            }
+            if !positions.insert(d.position) {
+                return Err(bad(
+                    &key,
+                    format!("bus position {} is used twice", d.position),
+                ));
+            }
+        }
+        let need = |list: &[PdoEntry], index: u16, key: &str| {
+            if list.iter().any(|e| e.index == index) {
+                Ok(())
+            } else {
+                Err(bad(key, format!("must map object {index:#06x}")))
+            }
+        };
+        need(&self.rx_pdo, 0x6040, "rx_pdo")?;
+        need(&self.rx_pdo, 0x607A, "rx_pdo")?;
+        need(&self.tx_pdo, 0x6041, "tx_pdo")?;
+        need(&self.tx_pdo, 0x6064, "tx_pdo")?;
+        for (key, list) in [("rx_pdo", &self.rx_pdo), ("tx_pdo", &self.tx_pdo)] {
+            for e in list.iter() {
+                if e.bits % 8 != 0 || e.bits == 0 {
+                    return Err(bad(
+                        key,
+                        format!(
+                            "{:#06x}:{} has {} bits; only whole bytes are supported",
+                            e.index, e.sub, e.bits
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_map_each_axis_once() {
+        let c = EthercatConfig::default();
+        c.validate("defaults").unwrap();
+        assert_eq!(
+            c.drives[4].axis(),
+            AxisId {
+                leg: 2,
+                actuator: 2
+            }
+        );
+        assert_eq!(c.drives[4].position, 4);
+    }
+
+    #[test]
+    fn toml_overrides_and_errors_name_the_key() {
+        let c = EthercatConfig::from_toml_str(
+            "[ethercat]\nbad_cycle_budget = 7\ncurrent_source = \"torque_actual\"\n",
+            "x.toml",
+        )
+        .unwrap();
+        assert_eq!(c.bad_cycle_budget, 7);
+        assert_eq!(c.current_source, CurrentSource::TorqueActual);
+        let e = EthercatConfig::from_toml_str(
+            "[ethercat]\ntx_pdo = [{ index = 0x6041, bits = 16 }]\n",
+            "x.toml",
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "x.toml: ethercat.tx_pdo: must map object 0x6064"
+        );
+        let e = EthercatConfig::from_toml_str("[ethercat]\nbogus = 1\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("bogus"), "{e}");
+        let mut c = EthercatConfig::default();
+        c.drives[3].position = 0;
+        assert_eq!(
+            c.validate("y").unwrap_err().to_string(),
+            "y: ethercat.drives[3]: bus position 0 is used twice"
+        );
+    }
+
+    #[test]
+    fn mapping_value_packs_index_sub_bits() {
+        assert_eq!(PdoEntry::new(0x607A, 0, 32).mapping_value(), 0x607A_0020);
+    }
+}

@@ -1,0 +1,158 @@
+//! The frame links the transport runs on: a raw socket on a network
+//! interface, and an in-process emulated segment with fault injection.
+
+use crate::transport::{Link, poll_readable};
+use octopus_ecat_emu::Segment;
+use octopus_ecat_emu::net::RawSocket;
+use std::collections::VecDeque;
+use std::io;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A network interface (AF_PACKET raw socket).
+#[derive(Debug)]
+pub struct RawSocketLink {
+    sock: RawSocket,
+}
+
+impl RawSocketLink {
+    /// Opens `interface` (needs CAP_NET_RAW).
+    pub fn open(interface: &str) -> io::Result<Self> {
+        Ok(RawSocketLink {
+            sock: RawSocket::open(interface)?,
+        })
+    }
+}
+
+impl Link for RawSocketLink {
+    fn send(&mut self, frame: &[u8]) -> io::Result<()> {
+        self.sock.send(frame)
+    }
+
+    fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        self.sock.recv(buf)
+    }
+
+    fn wait(&mut self, wake_fd: i32, timeout: Duration) {
+        poll_readable(&[self.sock.raw_fd(), wake_fd], timeout);
+    }
+
+    fn is_up(&self) -> bool {
+        self.sock.is_up()
+    }
+
+    fn name(&self) -> String {
+        self.sock.name().to_string()
+    }
+}
+
+/// Faults the in-process link injects, settable from any thread.
+#[derive(Debug, Default)]
+pub struct LinkFaults {
+    /// Replies to drop (lost frames), counted down per frame.
+    pub drop_next: AtomicU32,
+    /// Replies to deliver late, counted down per frame.
+    pub delay_next: AtomicU32,
+    /// How late (µs).
+    pub delay_us: AtomicU64,
+    /// Replies to replace by malformed frames, counted down per frame.
+    pub corrupt_next: AtomicU32,
+    /// Link down: sends fail with "network down".
+    pub down: AtomicBool,
+}
+
+/// The emulated segment in the same process: each frame goes through the
+/// segment and its reply is queued for the receive side.
+#[derive(Debug)]
+pub struct EmulatedLink {
+    segment: Arc<Mutex<Segment>>,
+    faults: Arc<LinkFaults>,
+    replies: VecDeque<(Instant, Vec<u8>)>,
+    start: Instant,
+}
+
+impl EmulatedLink {
+    /// A link to `segment` with fault switches `faults`.
+    pub fn new(segment: Arc<Mutex<Segment>>, faults: Arc<LinkFaults>) -> Self {
+        EmulatedLink {
+            segment,
+            faults,
+            replies: VecDeque::new(),
+            start: Instant::now(),
+        }
+    }
+}
+
+fn take(a: &AtomicU32) -> bool {
+    a.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |v| v.checked_sub(1))
+        .is_ok()
+}
+
+impl Link for EmulatedLink {
+    fn send(&mut self, frame: &[u8]) -> io::Result<()> {
+        if self.faults.down.load(Ordering::SeqCst) {
+            return Err(io::Error::new(
+                io::ErrorKind::NetworkDown,
+                "emulated link down",
+            ));
+        }
+        let mut f = frame.to_vec();
+        let now = Instant::now();
+        let ok = {
+            let mut seg = self
+                .segment
+                .lock()
+                .map_err(|_| io::Error::other("segment poisoned"))?;
+            seg.process_frame(&mut f, (now - self.start).as_nanos() as u64)
+        };
+        if !ok || take(&self.faults.drop_next) {
+            return Ok(());
+        }
+        if take(&self.faults.corrupt_next) {
+            // EtherCAT type, but a header claiming more data than present.
+            f.truncate(20);
+            f[14] = 0xFF;
+            f[15] = 0x17;
+        }
+        let at = if take(&self.faults.delay_next) {
+            now + Duration::from_micros(self.faults.delay_us.load(Ordering::SeqCst))
+        } else {
+            now
+        };
+        self.replies.push_back((at, f));
+        Ok(())
+    }
+
+    fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        let now = Instant::now();
+        let Some(i) = self.replies.iter().position(|(at, _)| *at <= now) else {
+            return Ok(None);
+        };
+        let (_, f) = self.replies.remove(i).expect("index from position");
+        let n = f.len().min(buf.len());
+        buf[..n].copy_from_slice(&f[..n]);
+        Ok(Some(n))
+    }
+
+    fn wait(&mut self, wake_fd: i32, timeout: Duration) {
+        let now = Instant::now();
+        let t = self
+            .replies
+            .iter()
+            .map(|(at, _)| at.saturating_duration_since(now))
+            .min()
+            .map_or(timeout, |d| d.min(timeout));
+        if !t.is_zero() {
+            poll_readable(&[wake_fd], t);
+        }
+    }
+
+    fn is_up(&self) -> bool {
+        !self.faults.down.load(Ordering::SeqCst)
+    }
+
+    fn name(&self) -> String {
+        "emulated".to_string()
+    }
+}

@@ -1,0 +1,90 @@
+//! Shared set-up: 18 emulated drives with follower plants, in-process.
+#![allow(dead_code)]
+
+use octopus_bus::cia402::ControlWord;
+use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand, OperationMode};
+use octopus_ecat_emu::{FaultSwitch, FollowerPlant, Segment};
+use octopus_ethercat::{EthercatBus, EthercatConfig, LinkFaults};
+use octopus_robot::RobotDescription;
+use std::sync::{Arc, Mutex};
+
+/// Start length of every follower (m).
+pub const START_M: f64 = 0.8;
+/// Follower time constant (s).
+pub const TAU_S: f64 = 0.02;
+
+pub struct Rig {
+    pub bus: EthercatBus,
+    _serial: std::sync::MutexGuard<'static, ()>,
+    pub segment: Arc<Mutex<Segment>>,
+    pub link: Arc<LinkFaults>,
+    pub drive_faults: FaultSwitch,
+}
+
+/// Test timing: the machine is shared (load ~2 on 2 cores; 5 ms stalls were
+/// seen), so frames get 50 ms (not 0.9 ms); tests also run one at a time (`rig` holds a
+/// global lock) to keep the scheduling load down
+/// and start-up runs fewer DC static-sync frames.
+pub fn test_config() -> EthercatConfig {
+    EthercatConfig {
+        pdu_timeout_us: 50_000,
+        dc_static_sync_iterations: 100,
+        ..EthercatConfig::default()
+    }
+}
+
+pub fn segment(desc: &RobotDescription) -> (Arc<Mutex<Segment>>, FaultSwitch) {
+    let plant = FollowerPlant::new(desc, START_M, TAU_S);
+    let faults = plant.faults();
+    (
+        Arc::new(Mutex::new(Segment::for_robot(desc, Box::new(plant)))),
+        faults,
+    )
+}
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Takes the global test lock (ignoring poisoning by a failed test).
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+pub fn rig(config: EthercatConfig) -> Rig {
+    let guard = serial();
+    let desc = RobotDescription::octopus3();
+    let (segment, drive_faults) = segment(&desc);
+    let link = Arc::new(LinkFaults::default());
+    let bus =
+        EthercatBus::in_process(config, &desc, segment.clone(), link.clone()).expect("start-up");
+    Rig {
+        bus,
+        _serial: guard,
+        segment,
+        link,
+        drive_faults,
+    }
+}
+
+pub fn csp(targets_m: [f64; AXIS_COUNT]) -> [DriveCommand; AXIS_COUNT] {
+    std::array::from_fn(|i| DriveCommand {
+        target_position_m: targets_m[i],
+        control_word: ControlWord::ENABLE_OPERATION,
+        mode: OperationMode::CyclicSyncPosition,
+    })
+}
+
+/// Runs `n` cycles at `target_m` on every axis, paced at 1 kHz.
+pub fn run(
+    bus: &mut EthercatBus,
+    target_m: f64,
+    n: usize,
+    fb: &mut BusFeedback,
+) -> Vec<Result<(), octopus_bus::BusError>> {
+    (0..n)
+        .map(|_| {
+            let r = bus.exchange(&csp([target_m; AXIS_COUNT]), fb);
+            std::thread::sleep(std::time::Duration::from_micros(900));
+            r
+        })
+        .collect()
+}
