@@ -369,6 +369,17 @@ impl EthercatBus {
             w!(assign, 0, 1u8);
             Ok(())
         };
+        // SM watchdog: divider 2498 gives 100 µs ticks (25 MHz / 2500).
+        let reg = |r: u16, v: u16| {
+            async_io::block_on(sd.register_write(r, v))
+                .map(|_| ())
+                .map_err(|e| EthercatError::Bus {
+                    during: format!("{axis} (bus position {position}) watchdog set-up"),
+                    message: e.to_string(),
+                })
+        };
+        reg(0x0400, 2498)?;
+        reg(0x0420, (self.config.sm_watchdog_ms * 10) as u16)?;
         map(0x1C12, 0x1600, &self.config.rx_pdo)?;
         map(0x1C13, 0x1A00, &self.config.tx_pdo)?;
         // CSP; set by SDO too so drives whose RxPDO lacks 0x6060 are in CSP.
@@ -586,8 +597,29 @@ impl EthercatBus {
                         interface: self.interface.clone(),
                     }));
                 }
-                self.stats.reinits += 1;
-                self.bring_up()
+                // Frames may flow again: if every drive kept OP, carry on;
+                // if some dropped to SAFE-OP (watchdog), acknowledge; if
+                // the segment does not answer or was reset, re-initialise.
+                match self.tx_rx() {
+                    Ok(r) if r.all_op() && r.working_counter == self.expected_wkc => {
+                        self.state = BusState::Running;
+                        self.consecutive_bad = 0;
+                        Ok(())
+                    }
+                    Ok(r)
+                        if r.subdevice_states
+                            .iter()
+                            .all(|s| matches!(s, SubDeviceState::SafeOp | SubDeviceState::Op)) =>
+                    {
+                        self.state = BusState::DriveNotOperational;
+                        self.recover()
+                    }
+                    _ => {
+                        self.stats.reinits += 1;
+                        let r = self.bring_up();
+                        r.map_err(|e| self.with_link_counts(e))
+                    }
+                }
             }
         }
     }

@@ -126,6 +126,11 @@ pub struct EthercatConfig {
     /// ridden through on the last feedback before the bus reports an error
     /// and the controller's safety reaction takes over. 3 ms at 1 kHz.
     pub bad_cycle_budget: u32,
+    /// Process-data (sync manager) watchdog of every drive (ms, 1–6553):
+    /// outputs older than this put the drive's outputs in safe state (and
+    /// the emulated drive into SAFE-OP, AL code 0x001B). 100 ms is the ESC
+    /// power-on value.
+    pub sm_watchdog_ms: u32,
     /// Distributed clocks: SYNC0 at the cycle on drives that support it.
     pub dc_sync0: bool,
     /// Static drift compensation frames at start-up (ethercrab default 10 000).
@@ -177,6 +182,7 @@ impl Default for EthercatConfig {
             mailbox_timeout_ms: 100,
             enable_timeout_s: 1.0,
             bad_cycle_budget: 3,
+            sm_watchdog_ms: 100,
             dc_sync0: true,
             dc_static_sync_iterations: 10_000,
             auto_reinit: true,
@@ -237,6 +243,12 @@ impl EthercatConfig {
             return Err(bad(
                 "cycle_period_s",
                 format!("{} is not in (0, 0.1] s", self.cycle_period_s),
+            ));
+        }
+        if !(1..=6553).contains(&self.sm_watchdog_ms) {
+            return Err(bad(
+                "sm_watchdog_ms",
+                format!("{} is not in 1..=6553 ms", self.sm_watchdog_ms),
             ));
         }
         if self.pdu_timeout_us == 0 {

@@ -1,0 +1,361 @@
+//! Fault scenarios against the in-process emulated segment. Each ends in
+//! the documented reaction (docs in `EthercatBus`): ride through within the
+//! bad-cycle budget, otherwise an error naming the cause, then automatic
+//! recovery with the drives disabled until the controller enables again.
+//! The process (and the bus object) stays up throughout.
+
+mod common;
+
+use common::*;
+use octopus_bus::cia402::Cia402State;
+use octopus_bus::{AXIS_COUNT, AxisId, BusError, BusFeedback, DriveBus};
+use octopus_ecat_emu::al::{AlState, code};
+use octopus_ecat_emu::plant::FOLLOWING_ERROR_CODE;
+use octopus_ecat_emu::{FollowerPlant, Segment};
+use octopus_ethercat::{BusState, EthercatBus, EthercatError, LinkFaults};
+use octopus_robot::RobotDescription;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Enabled rig, 20 good cycles at the start position.
+fn running() -> (Rig, BusFeedback) {
+    running_with(test_config())
+}
+
+fn running_with(config: octopus_ethercat::EthercatConfig) -> (Rig, BusFeedback) {
+    let mut r = rig(config);
+    r.bus.enable().expect("enable");
+    let mut fb = BusFeedback::default();
+    assert!(
+        run(&mut r.bus, START_M, 20, &mut fb)
+            .iter()
+            .all(|x| x.is_ok())
+    );
+    (r, fb)
+}
+
+/// Calls exchange at ~1 kHz until it succeeds; returns the errors seen.
+fn until_ok(bus: &mut EthercatBus, fb: &mut BusFeedback, limit: Duration) -> Vec<BusError> {
+    let start = Instant::now();
+    let mut errors = Vec::new();
+    loop {
+        match bus.exchange(&csp([START_M; AXIS_COUNT]), fb) {
+            Ok(()) => return errors,
+            Err(e) => errors.push(e),
+        }
+        assert!(
+            start.elapsed() < limit,
+            "not recovered after {limit:?}: {:?}",
+            errors.last()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// After recovery the drives are powered down; enabling again works and
+/// they follow a new target.
+fn re_enable_and_follow(r: &mut Rig, fb: &mut BusFeedback) {
+    r.bus.enable().expect("re-enable");
+    let target = START_M + 0.005;
+    let res = run(&mut r.bus, target, 300, fb);
+    assert!(
+        res.iter().all(|x| x.is_ok()),
+        "{:?}",
+        res.iter().find(|x| x.is_err())
+    );
+    for (i, a) in fb.axes.iter().enumerate() {
+        assert!(
+            (a.position_m - target).abs() < 1e-5,
+            "axis {i} at {}",
+            a.position_m
+        );
+    }
+}
+
+#[test]
+fn one_lost_frame_is_ridden_through() {
+    let (mut r, mut fb) = running();
+    let before = fb;
+    r.link.drop_next.store(1, Ordering::SeqCst);
+    // The lost cycle reports success with the last feedback.
+    r.bus
+        .exchange(&csp([START_M; AXIS_COUNT]), &mut fb)
+        .unwrap();
+    assert_eq!(fb, before);
+    assert_eq!(r.bus.stats().ridden_through, 1);
+    assert_eq!(r.bus.state(), BusState::Running);
+    let res = run(&mut r.bus, START_M, 20, &mut fb);
+    assert!(res.iter().all(|x| x.is_ok()));
+    // Drives never noticed: still enabled.
+    assert!(
+        fb.axes
+            .iter()
+            .all(|a| a.status_word.state() == Cia402State::OperationEnabled)
+    );
+}
+
+fn lost_burst(n: u32) {
+    let (mut r, mut fb) = running();
+    let budget = r.bus.config().bad_cycle_budget;
+    r.link.drop_next.store(n, Ordering::SeqCst);
+    let mut oks = 0;
+    let first_err = loop {
+        match r.bus.exchange(&csp([START_M; AXIS_COUNT]), &mut fb) {
+            Ok(()) => oks += 1,
+            Err(e) => break e,
+        }
+        assert!(oks <= budget, "budget {budget} exceeded without an error");
+    };
+    // The budget's worth of cycles ride through, then the bus reports the timeout.
+    assert_eq!(oks, budget);
+    assert!(
+        matches!(first_err, BusError::Timeout { .. }),
+        "{first_err:?}"
+    );
+    let errors = until_ok(&mut r.bus, &mut fb, Duration::from_secs(20));
+    assert!(
+        errors
+            .iter()
+            .all(|e| !matches!(e, BusError::WorkingCounter { .. })),
+        "{errors:?}"
+    );
+    assert_eq!(r.bus.state(), BusState::Running);
+    re_enable_and_follow(&mut r, &mut fb);
+}
+
+#[test]
+fn ten_lost_frames_stop_then_recover() {
+    lost_burst(10);
+}
+
+#[test]
+fn a_hundred_lost_frames_stop_then_recover() {
+    lost_burst(100);
+}
+
+#[test]
+fn late_and_malformed_replies_do_not_kill_the_transport() {
+    // The test's 50 ms frame timeouts would trip the drives' 100 ms
+    // watchdog over these three slow cycles; give them 1 s.
+    let (mut r, mut fb) = running_with(octopus_ethercat::EthercatConfig {
+        sm_watchdog_ms: 1000,
+        ..test_config()
+    });
+    let timeout_us = r.bus.config().pdu_timeout_us;
+    // A reply 1.6× the PDU timeout late: ethercrab's own tx_rx_task would
+    // end here (issue 293); ours refuses the stale reply and carries on.
+    r.link.delay_us.store(timeout_us * 8 / 5, Ordering::SeqCst);
+    r.link.delay_next.store(1, Ordering::SeqCst);
+    r.bus
+        .exchange(&csp([START_M; AXIS_COUNT]), &mut fb)
+        .unwrap();
+    // Let the late reply arrive.
+    std::thread::sleep(Duration::from_micros(timeout_us));
+    let (c, t) = (r.bus.stats(), r.bus.transport_stats());
+    assert_eq!(
+        (c.ridden_through, t.rejected),
+        (1, 1),
+        "late reply: {c:?} {t:?}"
+    );
+    r.link.corrupt_next.store(1, Ordering::SeqCst);
+    r.bus
+        .exchange(&csp([START_M; AXIS_COUNT]), &mut fb)
+        .unwrap();
+    let (c, t) = (r.bus.stats(), r.bus.transport_stats());
+    assert_eq!(
+        (c.ridden_through, t.rejected),
+        (2, 2),
+        "malformed reply: {c:?} {t:?}"
+    );
+    let res = run(&mut r.bus, START_M, 20, &mut fb);
+    assert!(res.iter().all(|x| x.is_ok()), "{res:?}");
+    assert!(
+        fb.axes
+            .iter()
+            .all(|a| a.status_word.state() == Cia402State::OperationEnabled)
+    );
+}
+
+#[test]
+fn interface_down_for_one_second_reports_link_down_then_reinitialises() {
+    let (mut r, mut fb) = running();
+    r.link.down.store(true, Ordering::SeqCst);
+    let down_at = Instant::now();
+    let mut errors = Vec::new();
+    while down_at.elapsed() < Duration::from_secs(1) {
+        if let Err(e) = r.bus.exchange(&csp([START_M; AXIS_COUNT]), &mut fb) {
+            errors.push(e);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(
+        errors
+            .iter()
+            .any(|e| matches!(e, BusError::LinkDown { interface } if interface == "emulated")),
+        "{errors:?}"
+    );
+    r.link.down.store(false, Ordering::SeqCst);
+    until_ok(&mut r.bus, &mut fb, Duration::from_secs(20));
+    // 1 s without outputs tripped every drive's 100 ms SM watchdog; the
+    // recovery acknowledged that and brought them back to OP.
+    {
+        let seg = r.segment.lock().unwrap();
+        for i in 0..AXIS_COUNT {
+            assert_eq!(seg.device(i).al_state(), AlState::Op);
+            assert_eq!(seg.device(i).al_error(), None);
+        }
+    }
+    assert!(r.bus.stats().al_acknowledged >= AXIS_COUNT as u64 || r.bus.stats().reinits >= 1);
+    re_enable_and_follow(&mut r, &mut fb);
+}
+
+#[test]
+fn a_drive_dropping_to_safe_op_is_reported_acknowledged_and_recovered() {
+    let (mut r, mut fb) = running();
+    r.segment
+        .lock()
+        .unwrap()
+        .device_mut(4)
+        .inject_al_error(AlState::SafeOp, code::SYNC_ERROR);
+    let e = r
+        .bus
+        .exchange(&csp([START_M; AXIS_COUNT]), &mut fb)
+        .unwrap_err();
+    assert_eq!(
+        e,
+        BusError::DriveBusState {
+            axis: AxisId {
+                leg: 2,
+                actuator: 2
+            },
+            state: "SAFE-OP + error".into(),
+            al_status_code: code::SYNC_ERROR,
+        }
+    );
+    assert_eq!(r.bus.state(), BusState::DriveNotOperational);
+    until_ok(&mut r.bus, &mut fb, Duration::from_secs(5));
+    assert!(r.bus.stats().al_acknowledged >= 1);
+    assert_eq!(r.segment.lock().unwrap().device(4).al_state(), AlState::Op);
+    // Its outputs were in safe state: that drive lost power, the others did not.
+    r.bus
+        .exchange(&csp([START_M; AXIS_COUNT]), &mut fb)
+        .unwrap();
+    assert_ne!(
+        fb.axes[4].status_word.state(),
+        Cia402State::OperationEnabled
+    );
+    assert_eq!(
+        fb.axes[5].status_word.state(),
+        Cia402State::OperationEnabled
+    );
+    re_enable_and_follow(&mut r, &mut fb);
+}
+
+#[test]
+fn a_drive_fault_is_reported_and_needs_its_cause_gone_to_reset() {
+    let (mut r, mut fb) = running();
+    r.drive_faults.set(2);
+    let res = run(&mut r.bus, START_M, 5, &mut fb);
+    assert!(res.iter().all(|x| x.is_ok()), "the bus itself is fine");
+    assert_eq!(fb.axes[2].status_word.state(), Cia402State::Fault);
+    assert_eq!(fb.axes[2].error_code, FOLLOWING_ERROR_CODE);
+    let e = r.bus.enable().unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        matches!(
+            e,
+            EthercatError::EnableTimeout {
+                axis: AxisId {
+                    leg: 1,
+                    actuator: 3
+                },
+                state: Cia402State::Fault,
+                error_code: FOLLOWING_ERROR_CODE,
+                ..
+            }
+        ),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("leg 1 actuator 3") && msg.contains("stuck in \"fault\""),
+        "{msg}"
+    );
+    r.drive_faults.clear(2);
+    re_enable_and_follow(&mut r, &mut fb);
+}
+
+fn start_with(segment: Segment) -> Result<EthercatBus, EthercatError> {
+    let desc = RobotDescription::octopus3();
+    EthercatBus::in_process(
+        test_config(),
+        &desc,
+        Arc::new(Mutex::new(segment)),
+        Arc::new(LinkFaults::default()),
+    )
+}
+
+fn configs(n: usize) -> Vec<octopus_ecat_emu::DriveConfig> {
+    let desc = RobotDescription::octopus3();
+    (0..n)
+        .map(|_| octopus_ecat_emu::DriveConfig::from_description(&desc.drive))
+        .collect()
+}
+
+fn plant() -> Box<FollowerPlant> {
+    Box::new(FollowerPlant::new(
+        &RobotDescription::octopus3(),
+        START_M,
+        TAU_S,
+    ))
+}
+
+#[test]
+fn wrong_missing_or_extra_drives_stop_start_up_naming_them() {
+    let _serial = serial();
+    let mut c = configs(AXIS_COUNT);
+    c[7].identity.product_code = 0x0000_1234;
+    let e = start_with(Segment::new(c, plant())).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            EthercatError::WrongIdentity {
+                axis: AxisId {
+                    leg: 3,
+                    actuator: 2
+                },
+                position: 7,
+                product_code: 0x1234,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .starts_with("leg 3 actuator 2: bus position 7 is OCT-CSP-402"),
+        "{e}"
+    );
+
+    let e = start_with(Segment::new(configs(AXIS_COUNT - 1), plant())).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            EthercatError::MissingDrive {
+                axis: AxisId {
+                    leg: 6,
+                    actuator: 3
+                },
+                position: 17,
+                found: 17
+            }
+        ),
+        "{e}"
+    );
+
+    let e = start_with(Segment::new(configs(AXIS_COUNT + 1), plant())).unwrap_err();
+    assert!(
+        matches!(e, EthercatError::ExtraDevice { position: 18, .. }),
+        "{e}"
+    );
+}
