@@ -46,6 +46,31 @@ macro_rules! with_group {
     };
 }
 
+/// Which loop moves the frames.
+enum TransportKind {
+    /// Ours (survives link faults).
+    Own(Transport),
+    /// ethercrab's bundled `tx_rx_task`, for comparison benchmarks only: it
+    /// ends for good on a send error or a late reply (ethercrab issue 293).
+    Ethercrab(std::thread::JoinHandle<()>),
+}
+
+impl TransportKind {
+    fn stats(&self) -> TransportCounts {
+        match self {
+            TransportKind::Own(t) => t.stats(),
+            TransportKind::Ethercrab(_) => TransportCounts::default(),
+        }
+    }
+
+    fn link_up(&self) -> bool {
+        match self {
+            TransportKind::Own(t) => t.link_up(),
+            TransportKind::Ethercrab(h) => !h.is_finished(),
+        }
+    }
+}
+
 /// Where the backend is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BusState {
@@ -78,7 +103,7 @@ pub struct CycleStats {
 pub struct EthercatBus {
     config: EthercatConfig,
     maindevice: &'static MainDevice<'static>,
-    transport: Transport,
+    transport: TransportKind,
     group: Option<RunningGroup>,
     layout: ImageLayout,
     interface: String,
@@ -122,6 +147,35 @@ impl EthercatBus {
         Self::start(config, desc, Box::new(link))
     }
 
+    /// Like [`open`](Self::open) but with ethercrab's bundled
+    /// `tx_rx_task` moving the frames: only to compare the two transports
+    /// in benchmarks. It does not survive link faults.
+    pub fn open_with_ethercrab_task(
+        config: EthercatConfig,
+        desc: &octopus_robot::RobotDescription,
+        interface: &str,
+    ) -> Result<Self, EthercatError> {
+        let iface = interface.to_string();
+        Self::start_with(config, desc, interface.to_string(), move |tx, rx| {
+            let task = ethercrab::std::tx_rx_task(&iface, tx, rx).map_err(|source| {
+                EthercatError::Interface {
+                    interface: iface.clone(),
+                    source,
+                }
+            })?;
+            let h = std::thread::Builder::new()
+                .name("ethercrab-tx-rx".into())
+                .spawn(move || {
+                    let _ = async_io::block_on(task);
+                })
+                .map_err(|source| EthercatError::Interface {
+                    interface: iface.clone(),
+                    source,
+                })?;
+            Ok(TransportKind::Ethercrab(h))
+        })
+    }
+
     /// Connects to an emulated `segment` in this process (frames pass
     /// through ethercrab's PduTx/PduRx, no network). `faults` injects link
     /// faults.
@@ -143,18 +197,34 @@ impl EthercatBus {
         desc: &octopus_robot::RobotDescription,
         link: Box<dyn Link>,
     ) -> Result<Self, EthercatError> {
-        config.validate("ethercat configuration")?;
         let interface = link.name();
+        let name = interface.clone();
+        Self::start_with(config, desc, interface, move |tx, rx| {
+            Transport::spawn(tx, rx, link)
+                .map(TransportKind::Own)
+                .map_err(|source| EthercatError::Interface {
+                    interface: name,
+                    source,
+                })
+        })
+    }
+
+    fn start_with(
+        config: EthercatConfig,
+        desc: &octopus_robot::RobotDescription,
+        interface: String,
+        spawn: impl FnOnce(
+            ethercrab::PduTx<'static>,
+            ethercrab::PduRx<'static>,
+        ) -> Result<TransportKind, EthercatError>,
+    ) -> Result<Self, EthercatError> {
+        config.validate("ethercat configuration")?;
         let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
         let (tx, rx, pdu_loop) = storage.try_split().map_err(|()| EthercatError::Bus {
             during: "setup".into(),
             message: "frame storage already in use".into(),
         })?;
-        let transport =
-            Transport::spawn(tx, rx, link).map_err(|source| EthercatError::Interface {
-                interface: interface.clone(),
-                source,
-            })?;
+        let transport = spawn(tx, rx)?;
         let maindevice: &'static MainDevice<'static> = Box::leak(Box::new(MainDevice::new(
             pdu_loop,
             Timeouts {

@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 #[test]
 fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
     let _serial = serial();
-    let Some(veth) = Veth::create("v") else { return };
+    let Some(veth) = Veth::create("v") else {
+        return;
+    };
     let desc = RobotDescription::octopus3();
     let (segment, _faults) = segment(&desc);
     let _server = SegmentServer::start(&veth.sub, segment.clone()).expect("serve segment");
@@ -24,14 +26,35 @@ fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
     for i in 0..AXIS_COUNT {
         assert_eq!(segment.lock().unwrap().device(i).al_state(), AlState::Op);
     }
-    assert_eq!(bus.sdo_read_u32(AxisId { leg: 6, actuator: 3 }, 0x1018, 4).unwrap(), 18);
+    assert_eq!(
+        bus.sdo_read_u32(
+            AxisId {
+                leg: 6,
+                actuator: 3
+            },
+            0x1018,
+            4
+        )
+        .unwrap(),
+        18
+    );
     bus.enable().expect("enable");
     let mut fb = BusFeedback::default();
     let target = START_M + 0.004;
     let res = run(&mut bus, target, 300, &mut fb);
-    assert!(res.iter().all(|r| r.is_ok()), "{:?} {:?} {:?}", res.iter().find(|r| r.is_err()), bus.stats(), bus.transport_stats());
+    assert!(
+        res.iter().all(|r| r.is_ok()),
+        "{:?} {:?} {:?}",
+        res.iter().find(|r| r.is_err()),
+        bus.stats(),
+        bus.transport_stats()
+    );
     for (i, a) in fb.axes.iter().enumerate() {
-        assert!((a.position_m - target).abs() < 1e-5, "axis {i} at {}", a.position_m);
+        assert!(
+            (a.position_m - target).abs() < 1e-5,
+            "axis {i} at {}",
+            a.position_m
+        );
         assert_eq!(a.status_word.state(), Cia402State::OperationEnabled);
     }
 
@@ -46,21 +69,30 @@ fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
         std::thread::sleep(Duration::from_millis(1));
     }
     assert!(
-        errors.iter().any(|e| matches!(e, BusError::LinkDown { interface } if *interface == veth.main)),
+        errors
+            .iter()
+            .any(|e| matches!(e, BusError::LinkDown { interface } if *interface == veth.main)),
         "{errors:?}"
     );
     assert_eq!(bus.state(), BusState::LinkLost);
     veth.set_main_up(true);
     let t1 = Instant::now();
     while bus.exchange(&csp([target; AXIS_COUNT]), &mut fb).is_err() {
-        assert!(t1.elapsed() < Duration::from_secs(20), "no recovery after the link returned");
+        assert!(
+            t1.elapsed() < Duration::from_secs(20),
+            "no recovery after the link returned"
+        );
         std::thread::sleep(Duration::from_millis(1));
     }
     assert_eq!(bus.state(), BusState::Running);
     bus.enable().expect("re-enable after the link returned");
     let res = run(&mut bus, START_M, 300, &mut fb);
     assert!(res.iter().all(|r| r.is_ok()));
-    assert!(fb.axes.iter().all(|a| (a.position_m - START_M).abs() < 1e-5));
+    assert!(
+        fb.axes
+            .iter()
+            .all(|a| (a.position_m - START_M).abs() < 1e-5)
+    );
     let t = bus.transport_stats();
     assert!(t.send_errors > 0, "the down interface refused sends: {t:?}");
 }

@@ -99,11 +99,18 @@ pub struct Veth {
 }
 
 fn ip(args: &[&str]) -> Result<(), String> {
-    let out = std::process::Command::new("ip").args(args).output().map_err(|e| format!("ip: {e}"))?;
+    let out = std::process::Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("ip: {e}"))?;
     if out.status.success() {
         Ok(())
     } else {
-        Err(format!("ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr).trim()))
+        Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
     }
 }
 
@@ -117,14 +124,19 @@ impl Veth {
             sub: format!("oc{tag}{id}s"),
         };
         let _ = ip(&["link", "del", &v.main]);
-        let made = ip(&["link", "add", &v.main, "type", "veth", "peer", "name", &v.sub])
-            .and_then(|()| ip(&["link", "set", &v.main, "up"]))
-            .and_then(|()| ip(&["link", "set", &v.sub, "up"]));
+        let made = ip(&[
+            "link", "add", &v.main, "type", "veth", "peer", "name", &v.sub,
+        ])
+        .and_then(|()| ip(&["link", "set", &v.main, "up"]))
+        .and_then(|()| ip(&["link", "set", &v.sub, "up"]));
         match made {
             Ok(()) => {
                 // Wait for carrier on both ends.
                 for _ in 0..100 {
-                    let up = |n: &str| std::fs::read_to_string(format!("/sys/class/net/{n}/operstate")).is_ok_and(|s| s.trim() == "up");
+                    let up = |n: &str| {
+                        std::fs::read_to_string(format!("/sys/class/net/{n}/operstate"))
+                            .is_ok_and(|s| s.trim() == "up")
+                    };
                     if up(&v.main) && up(&v.sub) {
                         break;
                     }
@@ -133,7 +145,9 @@ impl Veth {
                 Some(v)
             }
             Err(e) => {
-                eprintln!("SKIPPED: cannot create a veth pair ({e}); veth tests need root (CAP_NET_ADMIN, CAP_NET_RAW)");
+                eprintln!(
+                    "SKIPPED: cannot create a veth pair ({e}); veth tests need root (CAP_NET_ADMIN, CAP_NET_RAW)"
+                );
                 None
             }
         }

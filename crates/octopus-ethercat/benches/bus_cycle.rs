@@ -1,0 +1,89 @@
+//! Per-cycle bus time (send to receive) for 18 emulated drives over a veth
+//! pair: our transport loop versus ethercrab's bundled `tx_rx_task`, same
+//! run, same start-up, same exchange code. Each uses its own veth pair and
+//! emulated segment (served by a thread on the peer end). Needs root.
+
+use octopus_bus::cia402::ControlWord;
+use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand, OperationMode};
+use octopus_ecat_emu::net::SegmentServer;
+use octopus_ecat_emu::{FollowerPlant, Segment};
+use octopus_ethercat::{EthercatBus, EthercatConfig};
+use octopus_robot::RobotDescription;
+use std::process::Command;
+use std::sync::{Arc, Mutex};
+
+fn main() {
+    divan::main();
+}
+
+struct Veth(String);
+
+impl Veth {
+    fn create(tag: &str) -> Option<(Veth, String, String)> {
+        let id = std::process::id() % 100_000;
+        let (a, b) = (format!("ob{tag}{id}m"), format!("ob{tag}{id}s"));
+        let ip = |args: &[&str]| {
+            Command::new("ip")
+                .args(args)
+                .status()
+                .is_ok_and(|s| s.success())
+        };
+        let _ = Command::new("ip").args(["link", "del", &a]).output();
+        if !(ip(&["link", "add", &a, "type", "veth", "peer", "name", &b])
+            && ip(&["link", "set", &a, "up"])
+            && ip(&["link", "set", &b, "up"]))
+        {
+            eprintln!("SKIPPED: cannot create a veth pair (needs root)");
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        Some((Veth(a.clone()), a, b))
+    }
+}
+
+impl Drop for Veth {
+    fn drop(&mut self) {
+        let _ = Command::new("ip").args(["link", "del", &self.0]).status();
+    }
+}
+
+type Opener = fn(
+    EthercatConfig,
+    &RobotDescription,
+    &str,
+) -> Result<EthercatBus, octopus_ethercat::EthercatError>;
+
+fn bench_transport(bencher: divan::Bencher, tag: &str, open: Opener) {
+    let Some((_veth, main, sub)) = Veth::create(tag) else {
+        return;
+    };
+    let desc = RobotDescription::octopus3();
+    let plant = FollowerPlant::new(&desc, 0.8, 0.02);
+    let segment = Arc::new(Mutex::new(Segment::for_robot(&desc, Box::new(plant))));
+    let _server = SegmentServer::start(&sub, segment).expect("serve");
+    let config = EthercatConfig {
+        pdu_timeout_us: 50_000,
+        dc_static_sync_iterations: 100,
+        ..EthercatConfig::default()
+    };
+    let mut bus = open(config, &desc, &main).expect("start-up");
+    let mut fb = BusFeedback::default();
+    let cmds: [DriveCommand; AXIS_COUNT] = std::array::from_fn(|_| DriveCommand {
+        target_position_m: 0.8,
+        control_word: ControlWord::DISABLE_VOLTAGE,
+        mode: OperationMode::CyclicSyncPosition,
+    });
+    bencher.bench_local(|| bus.exchange(&cmds, &mut fb));
+}
+
+/// Our AF_PACKET transport loop.
+#[divan::bench(sample_count = 200, sample_size = 10)]
+fn own_transport(bencher: divan::Bencher) {
+    bench_transport(bencher, "o", EthercatBus::open);
+}
+
+/// ethercrab's bundled `tx_rx_task` (baseline).
+#[divan::bench(sample_count = 200, sample_size = 10)]
+fn ethercrab_tx_rx_task(bencher: divan::Bencher) {
+    bench_transport(bencher, "e", EthercatBus::open_with_ethercrab_task);
+}
