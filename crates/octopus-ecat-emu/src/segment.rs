@@ -341,3 +341,297 @@ impl Segment {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::al::{AlState, code};
+    use crate::layout::{self, reg};
+    use crate::plant::FollowerPlant;
+
+    fn segment(n: usize) -> Segment {
+        let desc = octopus_robot::RobotDescription::octopus3();
+        let c = DriveConfig::from_description(&desc.drive);
+        Segment::new(vec![c; n], Box::new(FollowerPlant::new(&desc, 0.8, 0.02)))
+    }
+
+    /// One frame with the given datagrams (command, address, data).
+    fn frame(pdus: &[(u8, u32, Vec<u8>)]) -> Vec<u8> {
+        let mut f = vec![0xFF; 6];
+        f.extend([0x10; 6]);
+        f.extend(ETHERCAT_ETHERTYPE.to_be_bytes());
+        let mut body = Vec::new();
+        for (k, (c, addr, data)) in pdus.iter().enumerate() {
+            body.push(*c);
+            body.push(k as u8);
+            body.extend(addr.to_le_bytes());
+            let more = if k + 1 < pdus.len() { 0x8000 } else { 0 };
+            body.extend((data.len() as u16 | more).to_le_bytes());
+            body.extend([0, 0]);
+            body.extend(data);
+            body.extend([0, 0]);
+        }
+        f.extend((body.len() as u16 | 0x1000).to_le_bytes());
+        f.extend(body);
+        f
+    }
+
+    /// (data, wkc) of datagram `k` in a processed frame.
+    fn pdu(f: &[u8], k: usize) -> (Vec<u8>, u16) {
+        let mut at = 16;
+        for _ in 0..k {
+            let len = (u16::from_le_bytes([f[at + 6], f[at + 7]]) & 0x7FF) as usize;
+            at += 12 + len;
+        }
+        let len = (u16::from_le_bytes([f[at + 6], f[at + 7]]) & 0x7FF) as usize;
+        let data = f[at + 10..at + 10 + len].to_vec();
+        (
+            data,
+            u16::from_le_bytes([f[at + 10 + len], f[at + 11 + len]]),
+        )
+    }
+
+    fn addr(adp: u16, ado: u16) -> u32 {
+        adp as u32 | (ado as u32) << 16
+    }
+
+    fn send(s: &mut Segment, pdus: &[(u8, u32, Vec<u8>)]) -> Vec<u8> {
+        let mut f = frame(pdus);
+        assert!(s.process_frame(&mut f, 0));
+        f
+    }
+
+    #[test]
+    fn broadcast_read_counts_every_device_and_marks_the_source_mac() {
+        let mut s = segment(5);
+        let f = send(&mut s, &[(cmd::BRD, addr(0, reg::TYPE), vec![0])]);
+        assert_eq!(pdu(&f, 0), (vec![0x11], 5));
+        assert_eq!(f[6], 0x12, "locally administered bit set");
+        assert_eq!(&f[7..12], &[0x10; 5]);
+    }
+
+    #[test]
+    fn auto_increment_addresses_the_nth_device_and_fixed_address_finds_it_again() {
+        let mut s = segment(4);
+        // APWR with ADP = -2 reaches the third device.
+        let f = send(
+            &mut s,
+            &[(
+                cmd::APWR,
+                addr(0u16.wrapping_sub(2), reg::STATION_ADDRESS),
+                0x1002u16.to_le_bytes().to_vec(),
+            )],
+        );
+        assert_eq!(pdu(&f, 0).1, 1);
+        // Every device incremented the position address on the way.
+        assert_eq!(
+            u16::from_le_bytes([f[18], f[19]]),
+            0u16.wrapping_sub(2).wrapping_add(4)
+        );
+        assert_eq!(s.device(2).station_address(), 0x1002);
+        assert_eq!(s.device(1).station_address(), 0);
+        let f = send(
+            &mut s,
+            &[
+                (cmd::FPRD, addr(0x1002, reg::STATION_ADDRESS), vec![0, 0]),
+                (cmd::FPRD, addr(0x7777, 0), vec![0]),
+            ],
+        );
+        assert_eq!(pdu(&f, 0), (vec![0x02, 0x10], 1));
+        assert_eq!(pdu(&f, 1).1, 0, "nobody has address 0x7777");
+    }
+
+    #[test]
+    fn read_multiple_write_distributes_the_reference_value() {
+        let mut s = segment(3);
+        for i in 0..3u16 {
+            send(
+                &mut s,
+                &[(
+                    cmd::APWR,
+                    addr(0u16.wrapping_sub(i), reg::STATION_ADDRESS),
+                    (0x1000 + i).to_le_bytes().to_vec(),
+                )],
+            );
+        }
+        // The MainDevice measured device 2's propagation delay: 2 hops.
+        send(
+            &mut s,
+            &[(
+                cmd::FPWR,
+                addr(0x1002, reg::DC_TRANSMISSION_DELAY),
+                ((2 * HOP_DELAY_NS) as u32).to_le_bytes().to_vec(),
+            )],
+        );
+        // FRMW from the first device's system time: the other two write it.
+        let f = send(
+            &mut s,
+            &[(cmd::FRMW, addr(0x1000, reg::DC_SYSTEM_TIME), vec![0; 8])],
+        );
+        let (data, wkc) = pdu(&f, 0);
+        assert_eq!(wkc, 3);
+        let reference = u64::from_le_bytes(data.try_into().unwrap());
+        // The others snapped to it plus their delay (ideal PLL): at one
+        // instant all clocks agree, so a frame reading them sees device 2's
+        // time later by the 2 hops it travelled.
+        let f = send(
+            &mut s,
+            &[
+                (cmd::FPRD, addr(0x1000, reg::DC_SYSTEM_TIME), vec![0; 8]),
+                (cmd::FPRD, addr(0x1002, reg::DC_SYSTEM_TIME), vec![0; 8]),
+            ],
+        );
+        let t0 = u64::from_le_bytes(pdu(&f, 0).0.try_into().unwrap());
+        let t2 = u64::from_le_bytes(pdu(&f, 1).0.try_into().unwrap());
+        assert_eq!(t0, reference, "time frozen at now = 0 in this test");
+        assert_eq!(t2, t0 + 2 * HOP_DELAY_NS);
+    }
+
+    #[test]
+    fn malformed_and_foreign_frames_are_dropped() {
+        let mut s = segment(2);
+        let mut f = frame(&[(cmd::BRD, addr(0, 0), vec![0])]);
+        f[12] = 0x08; // IPv4
+        assert!(!s.process_frame(&mut f, 0));
+        let mut f = frame(&[(cmd::BRD, addr(0, 0), vec![0])]);
+        f[14] = 0xFF; // length beyond the frame
+        f[15] = 0x17;
+        assert!(!s.process_frame(&mut f, 0));
+        assert!(!s.process_frame(&mut [0u8; 10], 0));
+        assert_eq!(s.stats().rejected, 3);
+    }
+
+    fn write_sm(s: &mut Segment, sm: u16, start: u16, len: u16, control: u8) {
+        let mut v = Vec::new();
+        v.extend(start.to_le_bytes());
+        v.extend(len.to_le_bytes());
+        v.extend([control, 0, 1, 0]);
+        send(s, &[(cmd::FPWR, addr(0x1000, reg::SM0 + 8 * sm), v)]);
+    }
+
+    fn al(s: &mut Segment, v: u16) -> (u16, u16) {
+        send(
+            s,
+            &[(
+                cmd::FPWR,
+                addr(0x1000, reg::AL_CONTROL),
+                v.to_le_bytes().to_vec(),
+            )],
+        );
+        let f = send(s, &[(cmd::FPRD, addr(0x1000, reg::AL_STATUS), vec![0; 6])]);
+        let d = pdu(&f, 0).0;
+        (
+            u16::from_le_bytes([d[0], d[1]]),
+            u16::from_le_bytes([d[4], d[5]]),
+        )
+    }
+
+    #[test]
+    fn al_state_machine_checks_configuration_and_needs_acknowledge() {
+        let mut s = segment(1);
+        send(
+            &mut s,
+            &[(
+                cmd::APWR,
+                addr(0, reg::STATION_ADDRESS),
+                0x1000u16.to_le_bytes().to_vec(),
+            )],
+        );
+        // PRE-OP without mailbox SMs: refused with 0x0016, error flag set.
+        assert_eq!(al(&mut s, 2), (0x11, code::INVALID_MAILBOX_CONFIG));
+        // A new request without acknowledge changes nothing.
+        assert_eq!(al(&mut s, 2), (0x11, code::INVALID_MAILBOX_CONFIG));
+        write_sm(
+            &mut s,
+            0,
+            layout::MBX_OUT_ADDR,
+            layout::MBX_SIZE,
+            layout::SM_CONTROL_MBX_OUT,
+        );
+        write_sm(
+            &mut s,
+            1,
+            layout::MBX_IN_ADDR,
+            layout::MBX_SIZE,
+            layout::SM_CONTROL_MBX_IN,
+        );
+        assert_eq!(al(&mut s, 0x12), (0x02, 0), "acknowledged, then PRE-OP");
+        // Skipping SAFE-OP is not allowed.
+        assert_eq!(al(&mut s, 0x08), (0x12, code::INVALID_STATE_CHANGE));
+        // SAFE-OP needs SM2/SM3 sized to the mapping (6 bytes each by default).
+        assert_eq!(al(&mut s, 0x14), (0x12, code::INVALID_OUTPUT_CONFIG));
+        assert_eq!(s.device(0).al_state(), AlState::PreOp);
+        write_sm(
+            &mut s,
+            2,
+            layout::OUTPUTS_ADDR,
+            6,
+            layout::SM_CONTROL_OUTPUTS,
+        );
+        write_sm(&mut s, 3, layout::INPUTS_ADDR, 6, layout::SM_CONTROL_INPUTS);
+        assert_eq!(al(&mut s, 0x14), (0x04, 0));
+        assert_eq!(al(&mut s, 0x08), (0x08, 0));
+    }
+
+    #[test]
+    fn process_data_watchdog_drops_op_to_safe_op() {
+        let mut s = segment(1);
+        send(
+            &mut s,
+            &[(
+                cmd::APWR,
+                addr(0, reg::STATION_ADDRESS),
+                0x1000u16.to_le_bytes().to_vec(),
+            )],
+        );
+        write_sm(
+            &mut s,
+            0,
+            layout::MBX_OUT_ADDR,
+            layout::MBX_SIZE,
+            layout::SM_CONTROL_MBX_OUT,
+        );
+        write_sm(
+            &mut s,
+            1,
+            layout::MBX_IN_ADDR,
+            layout::MBX_SIZE,
+            layout::SM_CONTROL_MBX_IN,
+        );
+        write_sm(
+            &mut s,
+            2,
+            layout::OUTPUTS_ADDR,
+            6,
+            layout::SM_CONTROL_OUTPUTS,
+        );
+        write_sm(&mut s, 3, layout::INPUTS_ADDR, 6, layout::SM_CONTROL_INPUTS);
+        // FMMU 0: logical 0..6 → outputs (write), FMMU 1: logical 6..12 → inputs (read).
+        for (n, log, phys, ty) in [
+            (0u16, 0u32, layout::OUTPUTS_ADDR, 2u8),
+            (1, 6, layout::INPUTS_ADDR, 1),
+        ] {
+            let mut v = Vec::new();
+            v.extend(log.to_le_bytes());
+            v.extend(6u16.to_le_bytes());
+            v.extend([0, 7]);
+            v.extend(phys.to_le_bytes());
+            v.extend([0, ty, 1, 0, 0, 0]);
+            send(&mut s, &[(cmd::FPWR, addr(0x1000, reg::FMMU0 + 16 * n), v)]);
+        }
+        al(&mut s, 2);
+        al(&mut s, 4);
+        al(&mut s, 8);
+        // LRW over both: outputs written (+2), inputs read (+1).
+        let mut f = frame(&[(cmd::LRW, 0, vec![0; 12])]);
+        assert!(s.process_frame(&mut f, 1_000_000));
+        assert_eq!(pdu(&f, 0).1, 3);
+        assert_eq!(s.stats().cycles, 1);
+        // 100 ms (ESC default) later without outputs: not yet; just after: SAFE-OP + 0x001B.
+        s.tick(101_000_000);
+        assert_eq!(s.device(0).al_state(), AlState::Op);
+        s.tick(101_000_001);
+        assert_eq!(s.device(0).al_state(), AlState::SafeOp);
+        assert_eq!(s.device(0).al_error(), Some(code::SM_WATCHDOG));
+    }
+}
