@@ -99,7 +99,32 @@ pub struct CycleStats {
     pub reinits: u64,
 }
 
-/// The EtherCAT backend.
+/// The EtherCAT backend: a [`DriveBus`] over 18 CiA 402 drives in CSP.
+///
+/// Start-up ([`open`](Self::open), [`in_process`](Self::in_process)):
+/// INIT → check every configured drive is at its bus position with the
+/// expected vendor/product and nothing else is on the segment → PRE-OP →
+/// SM watchdog, PDO assignment and mapping (0x1C12/0x1C13, 0x1600/0x1A00),
+/// mode 0x6060 = CSP and (with DC) 0x1C32 sync mode by SDO → FMMUs from the
+/// mapping → DC SYNC0 at the cycle → SAFE-OP → OP. Any failure stops
+/// start-up with an [`EthercatError`] naming the drive.
+///
+/// Each [`exchange`](DriveBus::exchange) sends one frame (LRW of the
+/// process image plus an AL status read of every drive) and checks it.
+/// Reactions:
+///
+/// | event | reaction |
+/// |---|---|
+/// | no reply in `pdu_timeout_us`, or wrong working counter, for at most `bad_cycle_budget` cycles in a row | ride through: `Ok` with the last feedback, counted in [`CycleStats::ridden_through`] |
+/// | the same, one cycle more | `Err(Timeout / WorkingCounter / LinkDown)`; state [`BusState::LinkLost`]: the controller's safety reaction |
+/// | a drive not in OP (AL error, e.g. SM watchdog 0x001B) | `Err(DriveBusState)` at once, naming the axis, AL state and code; state [`BusState::DriveNotOperational`] |
+/// | late or malformed reply | refused by the transport (counted), frame treated as lost |
+/// | link back / frames flowing again | with `auto_reinit` (default), every 200 ms: continue if all drives kept OP, else acknowledge AL errors and request OP, else re-initialise the segment; drives come back with their power stage off: call [`enable`](Self::enable) |
+/// | CiA 402 fault in a drive | bus `Ok`; status word and 0x603F tell the controller; [`enable`](Self::enable) resets it once the cause is gone, else fails naming the drive stuck in "fault" |
+///
+/// SDO calls ([`sdo_read_u32`](Self::sdo_read_u32)) run between cycles and
+/// pause the cyclic exchange while they run: use them in set-up and
+/// diagnostics, not at 1 kHz.
 pub struct EthercatBus {
     config: EthercatConfig,
     maindevice: &'static MainDevice<'static>,

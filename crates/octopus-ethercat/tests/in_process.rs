@@ -16,7 +16,14 @@ fn eighteen_drives_reach_op_enable_and_follow_a_ramp() {
         let seg = r.segment.lock().unwrap();
         assert_eq!(seg.len(), AXIS_COUNT);
         for i in 0..AXIS_COUNT {
-            assert_eq!(seg.device(i).al_state(), AlState::Op, "device {i}");
+            let d = seg.device(i);
+            assert_eq!(d.al_state(), AlState::Op, "device {i}");
+            // DC: SYNC0 and cyclic operation active, SYNC0 period = 1 ms.
+            let m = d.memory();
+            assert_eq!(m[0x0981], 0x03, "device {i} sync activation");
+            assert_eq!(u32::from_le_bytes(m[0x09A0..0x09A4].try_into().unwrap()), 1_000_000);
+            // Drive told to synchronise its outputs with SYNC0 (0x1C32:1 = 2).
+            assert_eq!(d.drive.od.u16(0x1C32, 1), 2);
         }
     }
     r.bus.enable().expect("enable");
