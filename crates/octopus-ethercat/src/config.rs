@@ -373,6 +373,16 @@ mod tests {
     }
 
     #[test]
+    fn the_example_file_spells_out_the_defaults() {
+        let c = EthercatConfig::from_toml_str(
+            include_str!("../ethercat.example.toml"),
+            "ethercat.example.toml",
+        )
+        .unwrap();
+        assert_eq!(c, EthercatConfig::default());
+    }
+
+    #[test]
     fn mapping_value_packs_index_sub_bits() {
         assert_eq!(PdoEntry::new(0x607A, 0, 32).mapping_value(), 0x607A_0020);
     }

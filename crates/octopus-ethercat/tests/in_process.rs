@@ -21,7 +21,10 @@ fn eighteen_drives_reach_op_enable_and_follow_a_ramp() {
             // DC: SYNC0 and cyclic operation active, SYNC0 period = 1 ms.
             let m = d.memory();
             assert_eq!(m[0x0981], 0x03, "device {i} sync activation");
-            assert_eq!(u32::from_le_bytes(m[0x09A0..0x09A4].try_into().unwrap()), 1_000_000);
+            assert_eq!(
+                u32::from_le_bytes(m[0x09A0..0x09A4].try_into().unwrap()),
+                1_000_000
+            );
             // Drive told to synchronise its outputs with SYNC0 (0x1C32:1 = 2).
             assert_eq!(d.drive.od.u16(0x1C32, 1), 2);
         }
