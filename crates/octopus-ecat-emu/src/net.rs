@@ -177,7 +177,9 @@ impl std::fmt::Debug for SegmentServer {
 
 impl SegmentServer {
     /// Serves `segment` on interface `name`. Time for the segment (DC,
-    /// watchdogs) counts from this call.
+    /// watchdogs) counts from this call. The thread asks for SCHED_FIFO
+    /// priority 70 (like a real segment, it must answer at once); without
+    /// permission it runs at normal priority.
     pub fn start(name: &str, segment: Arc<Mutex<Segment>>) -> io::Result<Self> {
         let sock = RawSocket::open(name)?;
         let stop = Arc::new(AtomicBool::new(false));

@@ -181,6 +181,7 @@ impl EthercatBus {
         interface: &str,
     ) -> Result<Self, EthercatError> {
         let iface = interface.to_string();
+        let prio = config.transport_rt_priority;
         Self::start_with(config, desc, interface.to_string(), move |tx, rx| {
             let task = ethercrab::std::tx_rx_task(&iface, tx, rx).map_err(|source| {
                 EthercatError::Interface {
@@ -191,6 +192,10 @@ impl EthercatBus {
             let h = std::thread::Builder::new()
                 .name("ethercrab-tx-rx".into())
                 .spawn(move || {
+                    // Same priority as our loop, for a fair comparison.
+                    if prio > 0 {
+                        crate::transport::set_fifo_priority(prio);
+                    }
                     let _ = async_io::block_on(task);
                 })
                 .map_err(|source| EthercatError::Interface {
@@ -224,8 +229,9 @@ impl EthercatBus {
     ) -> Result<Self, EthercatError> {
         let interface = link.name();
         let name = interface.clone();
+        let prio = config.transport_rt_priority;
         Self::start_with(config, desc, interface, move |tx, rx| {
-            Transport::spawn(tx, rx, link)
+            Transport::spawn(tx, rx, link, prio)
                 .map(TransportKind::Own)
                 .map_err(|source| EthercatError::Interface {
                     interface: name,
@@ -294,8 +300,8 @@ impl EthercatBus {
         if let EthercatError::Bus { message, .. } | EthercatError::Sdo { message, .. } = &mut e {
             let c = self.transport.stats();
             message.push_str(&format!(
-                " (link {}: {} frames sent, {} replies, {} refused, {} ignored, {} send errors, longest transport stall {} us)",
-                self.interface, c.sent, c.received, c.rejected, c.ignored, c.send_errors, c.max_pass_gap_us
+                " (link {}: {} frames sent, {} replies, {} refused, {} ignored, {} send errors, real-time loop: {})",
+                self.interface, c.sent, c.received, c.rejected, c.ignored, c.send_errors, c.realtime
             ));
         }
         e

@@ -135,6 +135,11 @@ pub struct EthercatConfig {
     pub dc_sync0: bool,
     /// Static drift compensation frames at start-up (ethercrab default 10 000).
     pub dc_static_sync_iterations: u32,
+    /// SCHED_FIFO priority of the transport thread (1–99; 0: normal
+    /// scheduling). Frames wait for this thread, so on a loaded machine it
+    /// must preempt everything but the control loop. Needs CAP_SYS_NICE;
+    /// without it the loop runs at normal priority.
+    pub transport_rt_priority: u8,
     /// Re-initialise the segment automatically once the link is back.
     pub auto_reinit: bool,
     /// Position scaling (counts per metre); None: the robot description's.
@@ -185,6 +190,7 @@ impl Default for EthercatConfig {
             sm_watchdog_ms: 100,
             dc_sync0: true,
             dc_static_sync_iterations: 10_000,
+            transport_rt_priority: 80,
             auto_reinit: true,
             counts_per_m: None,
             position_offset_m: [0.0; AXIS_COUNT],
@@ -243,6 +249,12 @@ impl EthercatConfig {
             return Err(bad(
                 "cycle_period_s",
                 format!("{} is not in (0, 0.1] s", self.cycle_period_s),
+            ));
+        }
+        if self.transport_rt_priority > 99 {
+            return Err(bad(
+                "transport_rt_priority",
+                format!("{} is not in 0..=99", self.transport_rt_priority),
             ));
         }
         if !(1..=6553).contains(&self.sm_watchdog_ms) {

@@ -47,9 +47,8 @@ pub struct TransportStats {
     pub rejected: AtomicU64,
     /// Receive errors from the link.
     pub recv_errors: AtomicU64,
-    /// Longest time between two passes of the loop (µs): how long frames
-    /// may have waited for the transport thread to be scheduled.
-    pub max_pass_gap_us: AtomicU64,
+    /// Whether the thread got its real-time priority (1) or not (0).
+    pub realtime: AtomicU64,
 }
 
 /// Snapshot of [`TransportStats`].
@@ -67,8 +66,8 @@ pub struct TransportCounts {
     pub rejected: u64,
     /// Receive errors.
     pub recv_errors: u64,
-    /// Longest gap between loop passes (µs), beyond the loop's own waits.
-    pub max_pass_gap_us: u64,
+    /// The loop runs with SCHED_FIFO real-time priority.
+    pub realtime: bool,
 }
 
 impl TransportStats {
@@ -82,7 +81,7 @@ impl TransportStats {
             ignored: l(&self.ignored),
             rejected: l(&self.rejected),
             recv_errors: l(&self.recv_errors),
-            max_pass_gap_us: l(&self.max_pass_gap_us),
+            realtime: l(&self.realtime) != 0,
         }
     }
 }
@@ -142,11 +141,14 @@ impl std::fmt::Debug for Transport {
 }
 
 impl Transport {
-    /// Starts the loop on `link` with ethercrab's frame queues.
+    /// Starts the loop on `link` with ethercrab's frame queues, at
+    /// SCHED_FIFO priority `rt_priority` (1–99; 0 or no permission: normal
+    /// scheduling, see [`TransportCounts::realtime`]).
     pub fn spawn(
         mut tx: PduTx<'static>,
         mut rx: PduRx<'static>,
         mut link: Box<dyn Link>,
+        rt_priority: u8,
     ) -> io::Result<Self> {
         let stop = Arc::new(AtomicBool::new(false));
         let waker = Arc::new(EventFdWaker::new()?);
@@ -159,10 +161,10 @@ impl Transport {
                 let task_waker = Waker::from(w.clone());
                 let mut buf = [0u8; MAX_FRAME];
                 let wake_fd = w.fd.as_raw_fd();
-                let mut last_pass = std::time::Instant::now();
+                if rt_priority > 0 && set_fifo_priority(rt_priority) {
+                    st.realtime.store(1, Ordering::Relaxed);
+                }
                 while !s.load(Ordering::Acquire) {
-                    let gap = last_pass.elapsed().as_micros() as u64;
-                    st.max_pass_gap_us.fetch_max(gap, Ordering::Relaxed);
                     tx.replace_waker(&task_waker);
                     let mut send_failed = false;
                     while let Some(frame) = tx.next_sendable_frame() {
@@ -212,7 +214,6 @@ impl Transport {
                     };
                     link.wait(wake_fd, timeout);
                     w.drain();
-                    last_pass = std::time::Instant::now();
                 }
             })?;
         Ok(Transport {
@@ -243,6 +244,16 @@ impl Drop for Transport {
             let _ = t.join();
         }
     }
+}
+
+/// Gives the calling thread SCHED_FIFO priority `priority`; false if the
+/// system refuses (no CAP_SYS_NICE).
+pub fn set_fifo_priority(priority: u8) -> bool {
+    let p = libc::sched_param {
+        sched_priority: priority.clamp(1, 99) as i32,
+    };
+    // SAFETY: sets the scheduling policy of the calling thread only.
+    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0 }
 }
 
 /// Waits until one of `fds` is readable or `timeout` passes (µs resolution).

@@ -21,13 +21,14 @@ pub struct Rig {
     pub drive_faults: FaultSwitch,
 }
 
-/// Test timing: the machine is shared (load ~2 on 2 cores; 5 ms stalls were
-/// seen), so frames get 50 ms (not 0.9 ms); tests also run one at a time (`rig` holds a
-/// global lock) to keep the scheduling load down
-/// and start-up runs fewer DC static-sync frames.
+/// Test timing: the machine is shared (load up to 9 on 2 cores; stalls of
+/// tens of ms were seen), so frames get 50 ms (not 0.9 ms) and mailboxes
+/// 1 s; tests run one at a time (`rig` holds a global lock) and start-up
+/// runs fewer DC static-sync frames.
 pub fn test_config() -> EthercatConfig {
     EthercatConfig {
         pdu_timeout_us: 50_000,
+        mailbox_timeout_ms: 1_000,
         dc_static_sync_iterations: 100,
         ..EthercatConfig::default()
     }
@@ -51,6 +52,10 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 pub fn rig(config: EthercatConfig) -> Rig {
     let guard = serial();
+    // The calling thread plays the control loop: real-time like on the
+    // robot, so the loaded test machine does not stall it (ignored if not
+    // permitted).
+    octopus_ethercat::transport::set_fifo_priority(20);
     let desc = RobotDescription::octopus3();
     let (segment, drive_faults) = segment(&desc);
     let link = Arc::new(LinkFaults::default());
