@@ -210,7 +210,7 @@ impl Transport {
                     let timeout = if send_failed {
                         Duration::from_micros(500)
                     } else {
-                        Duration::from_micros(100)
+                        Duration::from_millis(2)
                     };
                     link.wait(wake_fd, timeout);
                     w.drain();

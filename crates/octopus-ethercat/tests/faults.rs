@@ -86,7 +86,7 @@ fn one_lost_frame_is_ridden_through() {
     assert_eq!(r.bus.stats().ridden_through, 1);
     assert_eq!(r.bus.state(), BusState::Running);
     let res = run(&mut r.bus, START_M, 20, &mut fb);
-    assert!(res.iter().all(|x| x.is_ok()));
+    assert!(res.iter().all(|x| x.is_ok()), "{res:?} {:?}", r.bus.stats());
     // Drives never noticed: still enabled.
     assert!(
         fb.axes
@@ -136,8 +136,8 @@ fn a_hundred_lost_frames_stop_then_recover() {
 
 #[test]
 fn late_and_malformed_replies_do_not_kill_the_transport() {
-    // The test's 50 ms frame timeouts would trip the drives' 100 ms
-    // watchdog over these three slow cycles; give them 1 s.
+    // The test's 50 ms frame timeouts would trip the drives' watchdog over
+    // these three slow cycles; give them 1 s.
     let (mut r, mut fb) = running_with(octopus_ethercat::EthercatConfig {
         sm_watchdog_ms: 1000,
         ..test_config()
@@ -197,7 +197,7 @@ fn interface_down_for_one_second_reports_link_down_then_reinitialises() {
     );
     r.link.down.store(false, Ordering::SeqCst);
     until_ok(&mut r.bus, &mut fb, Duration::from_secs(20));
-    // 1 s without outputs tripped every drive's 100 ms SM watchdog; the
+    // 1 s without outputs tripped every drive's 500 ms SM watchdog; the
     // recovery acknowledged that and brought them back to OP.
     {
         let seg = r.segment.lock().unwrap();

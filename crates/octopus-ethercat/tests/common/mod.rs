@@ -29,6 +29,9 @@ pub fn test_config() -> EthercatConfig {
     EthercatConfig {
         pdu_timeout_us: 50_000,
         mailbox_timeout_ms: 1_000,
+        // Well above the 50 ms frame timeout so one slow cycle does not trip
+        // it; the 1 s link-down test still does.
+        sm_watchdog_ms: 500,
         dc_static_sync_iterations: 100,
         ..EthercatConfig::default()
     }
