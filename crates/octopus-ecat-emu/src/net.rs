@@ -5,7 +5,7 @@
 use crate::segment::{ETHERCAT_ETHERTYPE, Segment};
 use std::io;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -162,11 +162,23 @@ impl RawSocket {
     }
 }
 
+/// Faults a [`SegmentServer`] injects into its replies.
+#[derive(Debug, Default)]
+pub struct ServerFaults {
+    /// Replies to drop, counted down per frame.
+    pub drop_next: AtomicU32,
+    /// Replies to send late, counted down per frame.
+    pub delay_next: AtomicU32,
+    /// How late (µs).
+    pub delay_us: AtomicU64,
+}
+
 /// Answers EtherCAT frames on an interface with a segment, in a thread,
 /// until dropped.
 pub struct SegmentServer {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+    faults: Arc<ServerFaults>,
 }
 
 impl std::fmt::Debug for SegmentServer {
@@ -184,6 +196,12 @@ impl SegmentServer {
         let sock = RawSocket::open(name)?;
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
+        let faults = Arc::new(ServerFaults::default());
+        let f = faults.clone();
+        let take = |a: &AtomicU32| {
+            a.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |v| v.checked_sub(1))
+                .is_ok()
+        };
         let thread = std::thread::Builder::new()
             .name(format!("ecat-emu-{name}"))
             .spawn(move || {
@@ -197,7 +215,13 @@ impl SegmentServer {
                                 .lock()
                                 .map(|mut seg| seg.process_frame(&mut buf[..n], now_ns))
                                 .unwrap_or(false);
-                            if ok {
+                            if ok && !take(&f.drop_next) {
+                                if take(&f.delay_next) {
+                                    // A late reply; the server answers
+                                    // nothing else meanwhile.
+                                    let us = f.delay_us.load(Ordering::SeqCst);
+                                    std::thread::sleep(Duration::from_micros(us));
+                                }
                                 let _ = sock.send(&buf[..n]);
                             }
                         }
@@ -213,7 +237,13 @@ impl SegmentServer {
         Ok(SegmentServer {
             stop,
             thread: Some(thread),
+            faults,
         })
+    }
+
+    /// The fault switches.
+    pub fn faults(&self) -> Arc<ServerFaults> {
+        self.faults.clone()
     }
 }
 

@@ -96,3 +96,64 @@ fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
     let t = bus.transport_stats();
     assert!(t.send_errors > 0, "the down interface refused sends: {t:?}");
 }
+
+/// ethercrab issue 293, over a real interface: one reply arriving after the
+/// PDU timeout ends ethercrab's bundled `tx_rx_task` for good, while our
+/// transport refuses the stale reply and keeps the bus running.
+#[test]
+fn a_late_reply_ends_ethercrabs_task_but_not_ours() {
+    let _serial = serial();
+    let desc = RobotDescription::octopus3();
+    let config = octopus_ethercat::EthercatConfig {
+        sm_watchdog_ms: 2000,
+        ..test_config()
+    };
+    let late_us = config.pdu_timeout_us * 3 / 2;
+    let mut outcomes = Vec::new();
+    for ethercrab_task in [true, false] {
+        let Some(veth) = Veth::create(if ethercrab_task { "e" } else { "o" }) else {
+            return;
+        };
+        let (segment, _faults) = segment(&desc);
+        let server = SegmentServer::start(&veth.sub, segment).expect("serve segment");
+        let mut bus = if ethercrab_task {
+            EthercatBus::open_with_ethercrab_task(config.clone(), &desc, &veth.main)
+        } else {
+            EthercatBus::open(config.clone(), &desc, &veth.main)
+        }
+        .expect("start-up over veth");
+        let mut fb = BusFeedback::default();
+        assert!(
+            run(&mut bus, START_M, 10, &mut fb)
+                .iter()
+                .all(|r| r.is_ok())
+        );
+        server
+            .faults()
+            .delay_us
+            .store(late_us, std::sync::atomic::Ordering::SeqCst);
+        server
+            .faults()
+            .delay_next
+            .store(1, std::sync::atomic::Ordering::SeqCst);
+        // The late cycle rides through; then 200 more cycles.
+        let res = run(&mut bus, START_M, 200, &mut fb);
+        outcomes.push(res.iter().filter(|r| r.is_ok()).count());
+    }
+    eprintln!(
+        "cycles ok after the late reply: ethercrab task {}, own {}",
+        outcomes[0], outcomes[1]
+    );
+    // ethercrab's task died with the late reply: only the budget's cycles
+    // after it rode through; ours answered every cycle.
+    assert!(
+        outcomes[0] < 10,
+        "ethercrab task: {} of 200 cycles ok",
+        outcomes[0]
+    );
+    assert_eq!(
+        outcomes[1], 200,
+        "own transport: {} of 200 cycles ok",
+        outcomes[1]
+    );
+}
