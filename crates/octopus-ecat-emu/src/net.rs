@@ -225,11 +225,19 @@ impl SegmentServer {
                                 let _ = sock.send(&buf[..n]);
                             }
                         }
-                        Ok(None) | Err(_) => {
+                        Ok(None) => {
                             if let Ok(mut seg) = segment.lock() {
                                 seg.tick(start.elapsed().as_nanos() as u64);
                             }
                             wait_readable(sock.raw_fd(), Duration::from_millis(5));
+                        }
+                        Err(_) => {
+                            // Link down: poll may return at once; do not
+                            // spin at real-time priority.
+                            if let Ok(mut seg) = segment.lock() {
+                                seg.tick(start.elapsed().as_nanos() as u64);
+                            }
+                            std::thread::sleep(Duration::from_millis(1));
                         }
                     }
                 }

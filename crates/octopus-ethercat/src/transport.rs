@@ -167,6 +167,7 @@ impl Transport {
                 while !s.load(Ordering::Acquire) {
                     tx.replace_waker(&task_waker);
                     let mut send_failed = false;
+                    let mut recv_failed = false;
                     while let Some(frame) = tx.next_sendable_frame() {
                         let r = frame.send_blocking(|d| {
                             link.send(d)
@@ -202,17 +203,22 @@ impl Transport {
                             Ok(None) => break,
                             Err(_) => {
                                 st.recv_errors.fetch_add(1, Ordering::Relaxed);
+                                recv_failed = true;
                                 break;
                             }
                         }
                     }
                     up.store(link.is_up(), Ordering::Relaxed);
-                    let timeout = if send_failed {
-                        Duration::from_micros(500)
+                    // Idle passes every 2 ms (link state); shorter passes
+                    // cost cycle time over veth (measured).
+                    let timeout = Duration::from_millis(2);
+                    if send_failed || recv_failed {
+                        // A dead link may make poll return at once: never
+                        // spin at real-time priority.
+                        std::thread::sleep(Duration::from_micros(500));
                     } else {
-                        Duration::from_millis(2)
-                    };
-                    link.wait(wake_fd, timeout);
+                        link.wait(wake_fd, timeout);
+                    }
                     w.drain();
                 }
             })?;
