@@ -4,7 +4,7 @@
 //! pluggable plant (any [`octopus_bus::DriveBus`], SI units).
 //!
 //! It is a "virtual robot bus": tests connect the EtherCAT backend to it
-//! in-process or over a veth pair ([`link`]).
+//! in-process or over a veth pair ([`net::SegmentServer`]).
 #![deny(missing_docs)]
 
 pub mod al;
