@@ -63,10 +63,16 @@ fn bench_transport(bencher: divan::Bencher, tag: &str, open: Opener) {
     let _server = SegmentServer::start(&sub, segment).expect("serve");
     let config = EthercatConfig {
         pdu_timeout_us: 50_000,
+        mailbox_timeout_ms: 1_000,
         dc_static_sync_iterations: 100,
         ..EthercatConfig::default()
     };
-    let mut bus = open(config, &desc, &main).expect("start-up");
+    // The benchmark thread stays at normal priority: with SCHED_FIFO on it
+    // both transports measured ~100 µs slower here (see the report).
+    let mut bus = match open(config, &desc, &main) {
+        Ok(b) => b,
+        Err(e) => panic!("start-up over {main}: {e}"),
+    };
     let mut fb = BusFeedback::default();
     let cmds: [DriveCommand; AXIS_COUNT] = std::array::from_fn(|_| DriveCommand {
         target_position_m: 0.8,

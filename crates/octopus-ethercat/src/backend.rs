@@ -288,10 +288,17 @@ impl EthercatBus {
             last_recovery: None,
             bad_axis: None,
         };
-        if let Err(e) = bus.bring_up() {
-            return Err(bus.with_link_counts(e));
+        // A lost frame during start-up fails that attempt (no per-frame
+        // retries: they would stall the cyclic exchange); start over from
+        // INIT a few times before giving up.
+        let mut attempt = 1;
+        loop {
+            match bus.bring_up() {
+                Ok(()) => return Ok(bus),
+                Err(e) if attempt < bus.config.startup_attempts && e.is_timeout() => attempt += 1,
+                Err(e) => return Err(bus.with_link_counts(e)),
+            }
         }
-        Ok(bus)
     }
 
     /// Appends the transport's frame counts to a bus error (helps tell a

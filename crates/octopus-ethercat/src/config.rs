@@ -120,6 +120,8 @@ pub struct EthercatConfig {
     pub state_transition_timeout_s: f64,
     /// Timeout of mailbox (SDO) replies (ms).
     pub mailbox_timeout_ms: u64,
+    /// Start-up attempts when frames or mailboxes time out (each from INIT).
+    pub startup_attempts: u32,
     /// Time allowed for all drives to reach "operation enabled" (s).
     pub enable_timeout_s: f64,
     /// Consecutive bad cycles (lost/late frame, wrong working counter)
@@ -185,6 +187,7 @@ impl Default for EthercatConfig {
             pdu_timeout_us: 900,
             state_transition_timeout_s: 5.0,
             mailbox_timeout_ms: 100,
+            startup_attempts: 3,
             enable_timeout_s: 1.0,
             bad_cycle_budget: 3,
             sm_watchdog_ms: 100,
@@ -250,6 +253,9 @@ impl EthercatConfig {
                 "cycle_period_s",
                 format!("{} is not in (0, 0.1] s", self.cycle_period_s),
             ));
+        }
+        if self.startup_attempts == 0 {
+            return Err(bad("startup_attempts", "must be at least 1".into()));
         }
         if self.transport_rt_priority > 99 {
             return Err(bad(

@@ -122,3 +122,16 @@ pub enum EthercatError {
     #[error("{0}")]
     Exchange(#[from] octopus_bus::BusError),
 }
+
+impl EthercatError {
+    /// Whether a frame or mailbox timed out (a retry may succeed), as
+    /// opposed to a wrong configuration or device.
+    pub fn is_timeout(&self) -> bool {
+        match self {
+            EthercatError::Bus { message, .. } | EthercatError::Sdo { message, .. } => {
+                message.starts_with("timeout")
+            }
+            _ => false,
+        }
+    }
+}

@@ -359,3 +359,41 @@ fn wrong_missing_or_extra_drives_stop_start_up_naming_them() {
         "{e}"
     );
 }
+
+#[test]
+fn a_frame_lost_during_start_up_costs_an_attempt_not_the_start() {
+    let _serial = serial();
+    let desc = RobotDescription::octopus3();
+    let (segment, _) = common::segment(&desc);
+    let link = Arc::new(LinkFaults::default());
+    // A reply after the 40th frame (mid-way through reading the EEPROMs)
+    // is lost.
+    let l = link.clone();
+    let seg = segment.clone();
+    let dropper = std::thread::spawn(move || {
+        // Wait for start-up traffic, then lose one reply.
+        while seg.lock().unwrap().stats().frames < 40 {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        l.drop_next.store(1, Ordering::SeqCst);
+    });
+    let bus = EthercatBus::in_process(test_config(), &desc, segment.clone(), link.clone())
+        .expect("second attempt succeeds");
+    dropper.join().unwrap();
+    assert_eq!(
+        link.drop_next.load(Ordering::SeqCst),
+        0,
+        "the reply was dropped"
+    );
+    assert_eq!(bus.state(), BusState::Running);
+    // With a single attempt the same loss stops start-up with a timeout.
+    let (segment, _) = common::segment(&desc);
+    let link = Arc::new(LinkFaults::default());
+    link.drop_next.store(1, Ordering::SeqCst);
+    let config = octopus_ethercat::EthercatConfig {
+        startup_attempts: 1,
+        ..test_config()
+    };
+    let e = EthercatBus::in_process(config, &desc, segment, link).unwrap_err();
+    assert!(e.is_timeout(), "{e}");
+}
