@@ -164,6 +164,7 @@ impl Transport {
                 if rt_priority > 0 && set_fifo_priority(rt_priority) {
                     st.realtime.store(1, Ordering::Relaxed);
                 }
+                let mut last_link_check = std::time::Instant::now();
                 while !s.load(Ordering::Acquire) {
                     tx.replace_waker(&task_waker);
                     let mut send_failed = false;
@@ -208,7 +209,11 @@ impl Transport {
                             }
                         }
                     }
-                    up.store(link.is_up(), Ordering::Relaxed);
+                    // Carrier check (a syscall) at most once a millisecond.
+                    if last_link_check.elapsed() >= Duration::from_millis(1) || send_failed {
+                        up.store(link.is_up(), Ordering::Relaxed);
+                        last_link_check = std::time::Instant::now();
+                    }
                     // Idle passes every 2 ms (link state); shorter passes
                     // cost cycle time over veth (measured).
                     let timeout = Duration::from_millis(2);
