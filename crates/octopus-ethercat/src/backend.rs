@@ -558,6 +558,33 @@ impl EthercatBus {
             .map(|v| v.unwrap_or(0))
     }
 
+    /// Reads an `N`-byte object (e.g. a string) of one axis's drive by SDO;
+    /// longer than 4 bytes travels as a normal (not expedited) upload.
+    pub fn sdo_read_bytes<const N: usize>(
+        &self,
+        axis: AxisId,
+        index: u16,
+        sub: u8,
+    ) -> Result<[u8; N], EthercatError> {
+        let position = self.config.drives[axis.index()].position;
+        let g = self.group.as_ref().ok_or_else(|| EthercatError::Bus {
+            during: "SDO".into(),
+            message: "bus not running".into(),
+        })?;
+        let md = self.maindevice;
+        with_group!(g, g => {
+            let sd = g.subdevice(md, position as usize).map_err(bus_err("drive lookup"))?;
+            async_io::block_on(sd.sdo_read::<[u8; N]>(index, sub)).map_err(|e| EthercatError::Sdo {
+                axis,
+                position,
+                action: "read",
+                index,
+                sub,
+                message: e.to_string(),
+            })
+        })
+    }
+
     /// Writes a u32 object of one axis's drive by SDO.
     pub fn sdo_write_u32(
         &self,

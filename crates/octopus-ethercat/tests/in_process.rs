@@ -90,6 +90,11 @@ fn sdo_reads_and_writes_reach_the_right_drive() {
     assert_eq!(r.bus.sdo_read_u32(axis, 0x1018, 1).unwrap(), 0x4F43);
     assert_eq!(r.bus.sdo_read_u32(axis, 0x1018, 4).unwrap(), 6);
     assert_eq!(r.bus.sdo_read_u32(axis, 0x6075, 0).unwrap(), 2600);
+    // The device name: 11 bytes, a normal (non-expedited) upload.
+    assert_eq!(
+        &r.bus.sdo_read_bytes::<11>(axis, 0x1008, 0).unwrap(),
+        b"OCT-CSP-402"
+    );
     // A writable object: the drive's dictionary holds the value afterwards.
     r.bus.sdo_write_u32(axis, 0x607A, 0, 12_345_678).unwrap();
     assert_eq!(
