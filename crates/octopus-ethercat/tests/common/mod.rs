@@ -1,0 +1,174 @@
+//! Shared set-up: 18 emulated drives with follower plants, in-process.
+#![allow(dead_code)]
+
+use octopus_bus::cia402::ControlWord;
+use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand, OperationMode};
+use octopus_ecat_emu::{FaultSwitch, FollowerPlant, Segment};
+use octopus_ethercat::{EthercatBus, EthercatConfig, LinkFaults};
+use octopus_robot::RobotDescription;
+use std::sync::{Arc, Mutex};
+
+/// Start length of every follower (m).
+pub const START_M: f64 = 0.8;
+/// Follower time constant (s).
+pub const TAU_S: f64 = 0.02;
+
+pub struct Rig {
+    pub bus: EthercatBus,
+    _serial: std::sync::MutexGuard<'static, ()>,
+    pub segment: Arc<Mutex<Segment>>,
+    pub link: Arc<LinkFaults>,
+    pub drive_faults: FaultSwitch,
+}
+
+/// Test timing: the machine is shared (load up to 9 on 2 cores; stalls of
+/// tens of ms were seen), so frames get 50 ms (not 0.9 ms) and mailboxes
+/// 1 s; tests run one at a time (`rig` holds a global lock) and start-up
+/// runs fewer DC static-sync frames.
+pub fn test_config() -> EthercatConfig {
+    EthercatConfig {
+        pdu_timeout_us: 50_000,
+        mailbox_timeout_ms: 1_000,
+        // Well above the 50 ms frame timeout so one slow cycle does not trip
+        // it; the 1 s link-down test still does.
+        sm_watchdog_ms: 500,
+        dc_static_sync_iterations: 100,
+        ..EthercatConfig::default()
+    }
+}
+
+pub fn segment(desc: &RobotDescription) -> (Arc<Mutex<Segment>>, FaultSwitch) {
+    let plant = FollowerPlant::new(desc, START_M, TAU_S);
+    let faults = plant.faults();
+    (
+        Arc::new(Mutex::new(Segment::for_robot(desc, Box::new(plant)))),
+        faults,
+    )
+}
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Takes the global test lock (ignoring poisoning by a failed test).
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+pub fn rig(config: EthercatConfig) -> Rig {
+    let guard = serial();
+    // The calling thread plays the control loop: real-time like on the
+    // robot, so the loaded test machine does not stall it (ignored if not
+    // permitted).
+    octopus_ethercat::transport::set_fifo_priority(20);
+    let desc = RobotDescription::octopus3();
+    let (segment, drive_faults) = segment(&desc);
+    let link = Arc::new(LinkFaults::default());
+    let bus =
+        EthercatBus::in_process(config, &desc, segment.clone(), link.clone()).expect("start-up");
+    Rig {
+        bus,
+        _serial: guard,
+        segment,
+        link,
+        drive_faults,
+    }
+}
+
+pub fn csp(targets_m: [f64; AXIS_COUNT]) -> [DriveCommand; AXIS_COUNT] {
+    std::array::from_fn(|i| DriveCommand {
+        target_position_m: targets_m[i],
+        control_word: ControlWord::ENABLE_OPERATION,
+        mode: OperationMode::CyclicSyncPosition,
+    })
+}
+
+/// Runs `n` cycles at `target_m` on every axis, paced at 1 kHz.
+pub fn run(
+    bus: &mut EthercatBus,
+    target_m: f64,
+    n: usize,
+    fb: &mut BusFeedback,
+) -> Vec<Result<(), octopus_bus::BusError>> {
+    (0..n)
+        .map(|_| {
+            let r = bus.exchange(&csp([target_m; AXIS_COUNT]), fb);
+            std::thread::sleep(std::time::Duration::from_micros(900));
+            r
+        })
+        .collect()
+}
+
+/// A veth pair created for one test and deleted when dropped. Both ends
+/// stay in the default namespace; only EtherCAT frames of this test use it.
+pub struct Veth {
+    /// The MainDevice end.
+    pub main: String,
+    /// The SubDevice (emulated segment) end.
+    pub sub: String,
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = std::process::Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("ip: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+impl Veth {
+    /// Creates and brings up a pair named after `tag` and the process id;
+    /// None (with a printed reason) where that is impossible (not root).
+    pub fn create(tag: &str) -> Option<Veth> {
+        let id = std::process::id() % 100_000;
+        let v = Veth {
+            main: format!("oc{tag}{id}m"),
+            sub: format!("oc{tag}{id}s"),
+        };
+        let _ = ip(&["link", "del", &v.main]);
+        let made = ip(&[
+            "link", "add", &v.main, "type", "veth", "peer", "name", &v.sub,
+        ])
+        .and_then(|()| ip(&["link", "set", &v.main, "up"]))
+        .and_then(|()| ip(&["link", "set", &v.sub, "up"]));
+        match made {
+            Ok(()) => {
+                // Wait for carrier on both ends.
+                for _ in 0..100 {
+                    let up = |n: &str| {
+                        std::fs::read_to_string(format!("/sys/class/net/{n}/operstate"))
+                            .is_ok_and(|s| s.trim() == "up")
+                    };
+                    if up(&v.main) && up(&v.sub) {
+                        break;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                }
+                Some(v)
+            }
+            Err(e) => {
+                eprintln!(
+                    "SKIPPED: cannot create a veth pair ({e}); veth tests need root (CAP_NET_ADMIN, CAP_NET_RAW)"
+                );
+                None
+            }
+        }
+    }
+
+    /// Sets the MainDevice end down or up.
+    pub fn set_main_up(&self, up: bool) {
+        ip(&["link", "set", &self.main, if up { "up" } else { "down" }]).expect("ip link set");
+    }
+}
+
+impl Drop for Veth {
+    fn drop(&mut self) {
+        let _ = ip(&["link", "del", &self.main]);
+    }
+}
