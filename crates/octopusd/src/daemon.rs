@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use octopus_estimation::EstimationConfig;
 use octopus_gait::GaitConfig;
 use octopus_robot::RobotDescription;
@@ -34,6 +34,9 @@ pub enum BackendChoice {
     Ethercat {
         /// Interface name.
         interface: String,
+        /// Backend configuration (drive map, PDO mapping, scaling, timeouts);
+        /// `None` for the real robot's defaults.
+        config: Option<PathBuf>,
     },
 }
 
@@ -147,10 +150,25 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
             };
             (Backend::Sim(Box::new(sim)), pacing)
         }
-        BackendChoice::Ethercat { interface } => {
-            bail!(
-                "--backend ethercat --interface {interface}: the EtherCAT backend is not part of this build yet"
-            );
+        BackendChoice::Ethercat { interface, config } => {
+            let cfg = match config {
+                Some(p) => octopus_ethercat::EthercatConfig::load(p)?,
+                None => octopus_ethercat::EthercatConfig::default(),
+            };
+            metadata.insert("backend".to_string(), format!("ethercat:{interface}"));
+            eprintln!("octopusd: bringing up the EtherCAT segment on {interface}");
+            let bus = octopus_ethercat::EthercatBus::open(cfg, &robot, interface)
+                .with_context(|| format!("EtherCAT start-up on {interface}"))?;
+            let pacing = if opts.fast {
+                eprintln!(
+                    "octopusd: warning: --fast on EtherCAT runs cycles back to back; \
+                     only for the emulated bus in tests"
+                );
+                Pacing::AsFastAsPossible
+            } else {
+                Pacing::RealTime
+            };
+            (Backend::Bus(Box::new(bus)), pacing)
         }
     };
     let dt = backend.cycle_period_s();

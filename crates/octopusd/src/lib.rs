@@ -17,3 +17,4 @@ pub mod logging;
 pub mod notify;
 pub mod runloop;
 pub mod server;
+pub mod virtual_bus;

@@ -27,6 +27,9 @@ enum Command {
     /// The main job: run the daemon on the simulated robot, walk onto the
     /// paper's bricks through the operator interface, write log and report.
     Demo(octopusd::demo::DemoArgs),
+    /// Serve the simulated robot as 18 emulated EtherCAT drives on a network
+    /// interface (a "virtual robot bus", e.g. one end of a veth pair).
+    VirtualBus(octopusd::virtual_bus::VirtualBusArgs),
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
@@ -57,6 +60,10 @@ struct RunArgs {
     /// Network interface for `--backend ethercat`.
     #[arg(long)]
     interface: Option<String>,
+    /// EtherCAT backend configuration (drive map, PDO mapping, scaling);
+    /// default: the real robot's (see crates/octopus-ethercat/ethercat.example.toml).
+    #[arg(long)]
+    ethercat_config: Option<PathBuf>,
     /// Directory for the MCAP log.
     #[arg(long, default_value = "runs")]
     log_dir: PathBuf,
@@ -96,6 +103,7 @@ impl RunArgs {
                 interface: self.interface.clone().ok_or_else(|| {
                     anyhow::anyhow!("--backend ethercat needs --interface NAME (e.g. enp2s0)")
                 })?,
+                config: self.ethercat_config.clone(),
             },
         };
         Ok(DaemonOptions {
@@ -127,6 +135,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Command::Demo(args)) => octopusd::demo::run(&args),
+        Some(Command::VirtualBus(args)) => octopusd::virtual_bus::run(&args),
         Some(Command::Run(args)) => run(&args),
         None => run(&cli.run),
     };

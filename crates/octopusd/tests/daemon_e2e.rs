@@ -271,13 +271,19 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
         if s["calibration"].as_str().unwrap().starts_with("applied") {
             break;
         }
-        assert!(s["time_s"].as_f64().unwrap() - t0 < 10.0, "calibration did not finish: {s}");
+        assert!(
+            s["time_s"].as_f64().unwrap() - t0 < 10.0,
+            "calibration did not finish: {s}"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
     let file = d.dir.join("calibration.toml");
     let t1 = Instant::now();
     while !file.exists() {
-        assert!(t1.elapsed() < Duration::from_secs(5), "calibration file not written");
+        assert!(
+            t1.elapsed() < Duration::from_secs(5),
+            "calibration file not written"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
     sigterm_and_wait(&mut d);
@@ -288,7 +294,15 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
         // Reuse the directory: start() would wipe it, so start by hand.
         let socket = keep.join("d2.sock");
         let child = Command::new(env!("CARGO_BIN_EXE_octopusd"))
-            .args(["run", "--fast", "--rt-priority", "0", "--no-mlock", "--scenario", "flat"])
+            .args([
+                "run",
+                "--fast",
+                "--rt-priority",
+                "0",
+                "--no-mlock",
+                "--scenario",
+                "flat",
+            ])
             .arg("--socket")
             .arg(&socket)
             .arg("--log-dir")
@@ -310,7 +324,12 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
         }
     };
     let mut c2 = Client::connect(&d2.socket).unwrap();
-    assert!(status(&mut c2)["calibration"].as_str().unwrap().starts_with("applied"));
+    assert!(
+        status(&mut c2)["calibration"]
+            .as_str()
+            .unwrap()
+            .starts_with("applied")
+    );
     drop(c2);
     let mut d2 = d2;
     sigterm_and_wait(&mut d2);
@@ -328,5 +347,8 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("calibration.toml") && err.contains("recalibrate"), "{err}");
+    assert!(
+        err.contains("calibration.toml") && err.contains("recalibrate"),
+        "{err}"
+    );
 }
