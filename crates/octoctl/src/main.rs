@@ -4,6 +4,7 @@
 mod export;
 mod kin;
 mod ops;
+mod report;
 
 use std::path::PathBuf;
 
@@ -29,6 +30,8 @@ enum Command {
     Kin(kin::KinArgs),
     /// Convert an MCAP log to CSV (no daemon needed).
     Export(export::ExportArgs),
+    /// Figures and a summary of a run log (no daemon needed).
+    Report(report::ReportArgs),
     #[command(flatten)]
     Op(ops::Op),
 }
@@ -39,6 +42,7 @@ fn main() -> anyhow::Result<()> {
     match &cli.command {
         Command::Kin(args) => kin::run(args, &mut out),
         Command::Export(args) => export::run(args, &mut out),
+        Command::Report(args) => report::run(args, &mut out),
         Command::Op(op) => ops::run(
             op,
             &ops::socket_path(cli.socket.as_deref()),
