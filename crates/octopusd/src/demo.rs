@@ -208,6 +208,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     }
     let log = args.log_dir.join(&log_name);
     summarize(&log)?;
+    let dir = octopus_report::report_dir_for(&log);
+    let report = octopus_report::generate(&log, &dir, &octopus_report::ReportOptions::default())?;
+    println!("report: {}", report.summary_path.display());
     Ok(())
 }
 
