@@ -61,6 +61,7 @@ pub struct ReportOptions {
     /// differentiations of the foot position (s).
     pub accel_smoothing_s: f64,
     /// Only plot this time window of the log (s), all of it when `None`.
+    /// The summary's numbers always cover the whole log.
     pub time_window_s: Option<(f64, f64)>,
 }
 

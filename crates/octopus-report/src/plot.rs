@@ -201,8 +201,11 @@ pub fn render(fig: &Figure, width: u32, height: u32) -> Result<Vec<u8>, String> 
                         ))
                         .map_err(|e| e.to_string())?
                 } else {
+                    // One pixel wide on purpose: plotters joins wider strokes
+                    // with mitres, and the sharp reversals of a min/max
+                    // decimated curve then shoot far outside the plot.
                     chart
-                        .draw_series(LineSeries::new(seg.iter().copied(), color.stroke_width(2)))
+                        .draw_series(LineSeries::new(seg.iter().copied(), color.stroke_width(1)))
                         .map_err(|e| e.to_string())?
                 };
                 if k == 0 {
@@ -327,5 +330,46 @@ mod tests {
             .filter(|p| p == &[214, 39, 40])
             .count();
         assert!(red > 500, "red pixels {red}");
+    }
+
+    #[test]
+    fn sharp_spikes_stay_inside_the_plot_area() {
+        // A dense curve with isolated one-sample spikes: after min/max
+        // decimation the path reverses sharply, which wide mitred strokes
+        // once drew far past the plot, into the caption and margins.
+        let points = (0..30_000)
+            .map(|i| {
+                let y = if i % 5000 == 2500 {
+                    -8.0
+                } else {
+                    (i as f64 * 1e-3).sin() * 0.3
+                };
+                (i as f64 * 1e-3, y)
+            })
+            .collect();
+        let fig = Figure {
+            title: "spikes".into(),
+            y_desc: "current (A)".into(),
+            lines: vec![Line {
+                label: "I3".into(),
+                color: LEG_COLORS[4],
+                dashed: false,
+                points,
+            }],
+            markers: vec![],
+        };
+        let png = render(&fig, 800, 400).unwrap();
+        let mut r = png::Decoder::new(png.as_slice()).read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size()];
+        let info = r.next_frame(&mut buf).unwrap();
+        let row = |y: usize| &buf[y * 800 * 3..(y + 1) * 800 * 3];
+        let red_in = |rows: std::ops::Range<usize>| {
+            rows.map(|y| row(y).chunks(3).filter(|p| p == &[214, 39, 40]).count())
+                .sum::<usize>()
+        };
+        assert!(red_in(0..info.height as usize) > 300, "the curve is drawn");
+        // The top margin and caption strip, and the bottom margin, stay clean.
+        assert_eq!(red_in(0..30), 0, "curve pixels above the plot");
+        assert_eq!(red_in(392..400), 0, "curve pixels below the plot");
     }
 }
