@@ -378,3 +378,36 @@ fn corrupted_logs_give_clear_errors_and_a_cut_log_reports_what_it_holds() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_log_without_truth_reports_what_the_robot_knows_and_says_what_it_cannot() {
+    let dir = temp_dir("notruth");
+    let log = dir.join("robot.mcap");
+    let records: Vec<CycleRecord> = (0..1500)
+        .map(|i| {
+            let mut r = synthetic_record(i);
+            r.truth = None;
+            r
+        })
+        .collect();
+    write_log(&log, records.iter().copied());
+    let rep = generate(&log, &dir.join("r"), &small()).unwrap();
+    let s = &rep.stats;
+    assert!(!s.has_truth);
+    assert_eq!(s.distance_forward_m, None);
+    assert!(s.force_error.is_empty());
+    assert!(
+        s.legs
+            .iter()
+            .all(|l| l.final_true_contact.is_none() && l.climb_m.is_none())
+    );
+    // The detector's own events are still counted.
+    assert_eq!(s.legs[4].touchdowns, 1);
+    assert_eq!(s.legs[4].touchdown_latency.onsets, 0);
+    assert_eq!(rep.figures.len(), 7);
+    let md = std::fs::read_to_string(&rep.summary_path).unwrap();
+    assert!(md.contains("distance walked: unknown (no simulator truth"));
+    assert!(md.contains("latencies cannot be measured"));
+    assert!(md.contains("the estimate cannot be checked"));
+    std::fs::remove_dir_all(&dir).ok();
+}
