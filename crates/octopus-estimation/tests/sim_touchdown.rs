@@ -64,9 +64,9 @@ fn walk(config: &EstimationConfig, cycles: usize) -> Walk {
     let mut max_air: f64 = 0.0;
     let mut air_since: [Option<u64>; 6] = [None; 6];
     let mut observe = |s: &Sample| {
-        for leg in 0..6 {
+        for (leg, since_slot) in air_since.iter_mut().enumerate() {
             let foot = &s.truth.feet[leg];
-            match (foot.in_contact, air_since[leg]) {
+            match (foot.in_contact, *since_slot) {
                 (true, Some(since)) => {
                     landings.push(Landing {
                         leg,
@@ -75,12 +75,12 @@ fn walk(config: &EstimationConfig, cycles: usize) -> Walk {
                         contact_cycle: s.cycle,
                         event_cycle: None,
                     });
-                    air_since[leg] = None;
+                    *since_slot = None;
                 }
-                (false, None) => air_since[leg] = Some(s.cycle),
+                (false, None) => *since_slot = Some(s.cycle),
                 _ => {}
             }
-            if air_since[leg].is_some_and(|c| s.cycle > c + 50) {
+            if since_slot.is_some_and(|c| s.cycle > c + 50) {
                 max_air = max_air.max(s.estimate.legs[leg].force_body_n.y.abs());
             }
         }
