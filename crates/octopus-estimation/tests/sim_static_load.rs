@@ -6,12 +6,16 @@
 #[path = "sim_support.rs"]
 mod support;
 
-use octopus_estimation::EstimationConfig;
 use octopus_estimation::report::load_tolerance_n;
+use octopus_estimation::{CompensationConfig, EstimationConfig, FilterKind};
 use support::*;
 
 fn check_leg(leg: usize) {
-    let steps = experiment_5_1(leg, &LOADS_N, &EstimationConfig::default());
+    check_leg_with(leg, &EstimationConfig::default());
+}
+
+fn check_leg_with(leg: usize, config: &EstimationConfig) {
+    let steps = experiment_5_1(leg, &LOADS_N, config);
     for s in &steps {
         println!(
             "leg {} ({}): applied {:5.0} N, truth {:7.1} N, estimated {:7.1} N, error {:+6.1} N",
@@ -69,4 +73,29 @@ fn static_load_leg_5_rm() {
 #[test]
 fn static_load_leg_6_rr() {
     check_leg(5);
+}
+
+/// The low-latency detection config of the touchdown and obstacle tests
+/// (Butterworth 30 Hz) keeps the static accuracy: the filter only changes
+/// how fast the estimate settles.
+#[test]
+fn static_load_with_the_butterworth_30_hz_filter() {
+    let mut config = EstimationConfig::default();
+    config.filter.kind = FilterKind::Butterworth;
+    config.filter.butterworth_cutoff_hz = 30.0;
+    for leg in [0, 4] {
+        check_leg_with(leg, &config);
+    }
+}
+
+/// At rest the model terms are constant (the thigh's weight) or zero
+/// (inertia, friction), so the calibration takes them out with the bias, as
+/// the paper did ("the gravity of the leg was considered as system bias"):
+/// with every term off the static result stays within the band. The terms
+/// matter in motion (`sim_compensation.rs`).
+#[test]
+fn static_load_after_calibration_needs_no_model_terms() {
+    let mut config = EstimationConfig::default();
+    config.compensation = CompensationConfig::disabled();
+    check_leg_with(4, &config);
 }
