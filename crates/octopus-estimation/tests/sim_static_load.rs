@@ -95,7 +95,9 @@ fn static_load_with_the_butterworth_30_hz_filter() {
 /// matter in motion (`sim_compensation.rs`).
 #[test]
 fn static_load_after_calibration_needs_no_model_terms() {
-    let mut config = EstimationConfig::default();
-    config.compensation = CompensationConfig::disabled();
+    let config = EstimationConfig {
+        compensation: CompensationConfig::disabled(),
+        ..EstimationConfig::default()
+    };
     check_leg_with(4, &config);
 }
