@@ -48,9 +48,26 @@ impl TelemetryProducer {
         }
     }
 
+    /// Pushes a record if there is room, without counting a drop when there
+    /// is not (for callers that can wait, e.g. a simulation running faster
+    /// than real time). Returns the record back when the ring is full.
+    // The record comes back by value: boxing it would allocate on the loop.
+    #[allow(clippy::result_large_err)]
+    pub fn try_push(&mut self, mut record: CycleRecord) -> Result<(), CycleRecord> {
+        record.dropped = self.dropped_local;
+        self.inner
+            .push(record)
+            .map_err(|rtrb::PushError::Full(r)| r)
+    }
+
     /// Records dropped so far.
     pub fn dropped(&self) -> u64 {
         self.dropped_local
+    }
+
+    /// Whether the writer side is gone (it stopped, e.g. on a write error).
+    pub fn is_abandoned(&self) -> bool {
+        self.inner.is_abandoned()
     }
 }
 
@@ -100,5 +117,30 @@ mod tests {
             ..Default::default()
         }));
         assert_eq!(c.pop().unwrap().dropped, 2);
+    }
+
+    #[test]
+    fn try_push_hands_the_record_back_without_counting_a_drop() {
+        let (mut p, mut c) = channel(1);
+        assert!(
+            p.try_push(CycleRecord {
+                cycle: 1,
+                ..Default::default()
+            })
+            .is_ok()
+        );
+        let back = p
+            .try_push(CycleRecord {
+                cycle: 2,
+                ..Default::default()
+            })
+            .unwrap_err();
+        assert_eq!(back.cycle, 2);
+        assert_eq!(p.dropped(), 0);
+        assert_eq!(c.pop().unwrap().cycle, 1);
+        assert!(p.try_push(back).is_ok());
+        assert!(!p.is_abandoned());
+        drop(c);
+        assert!(p.is_abandoned());
     }
 }

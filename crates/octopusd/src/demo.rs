@@ -169,7 +169,30 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         args.scenario
     );
     let mut daemon = start_daemon(args, &log_name)?;
-    let mut client = Client::connect(&daemon.socket)?;
+    // Whatever happens to the walk, the daemon is shut down properly and the
+    // log it leaves is summarised and reported: a failed run is a run to study.
+    let walked = drive_the_walk(args, &daemon.socket);
+    if let Err(e) = &walked {
+        println!("- the walk did not complete: {e:#}");
+    }
+    println!("- shut the daemon down (SIGTERM): drives to the safe state, log flushed");
+    // SAFETY: sending a signal to our own child process.
+    unsafe { libc::kill(daemon.child.id() as libc::pid_t, libc::SIGTERM) };
+    let st = daemon.child.wait()?;
+    let log = args.log_dir.join(&log_name);
+    summarize(&log)?;
+    let dir = octopus_report::report_dir_for(&log);
+    let report = octopus_report::generate(&log, &dir, &octopus_report::ReportOptions::default())?;
+    println!("report: {}", report.summary_path.display());
+    if !st.success() {
+        bail!("octopusd exited with {st}");
+    }
+    walked
+}
+
+/// The operator's part: enable, stand, walk, wait for the walk to end.
+fn drive_the_walk(args: &DemoArgs, socket: &Path) -> Result<()> {
+    let mut client = Client::connect(socket)?;
     println!("- enable the 18 drives (CiA 402)");
     call(&mut client, Request::Enable)?;
     wait_for(&mut client, "enable", 10.0, |s| {
@@ -196,21 +219,15 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     // Let the walk start before waiting for it to end.
     wait_for(&mut client, "walk", 5.0, |s| !mode_is(s, "standing"))?;
     let end = wait_for(&mut client, "walk", args.timeout_s, |s| {
-        mode_is(s, "standing")
+        mode_is(s, "standing") || mode_is(s, "halted")
     })?;
     print_progress("done", &end);
-    println!("- shut the daemon down (SIGTERM): drives to the safe state, log flushed");
-    // SAFETY: sending a signal to our own child process.
-    unsafe { libc::kill(daemon.child.id() as libc::pid_t, libc::SIGTERM) };
-    let st = daemon.child.wait()?;
-    if !st.success() {
-        bail!("octopusd exited with {st}");
+    if mode_is(&end, "halted") {
+        bail!(
+            "the gait halted: {}",
+            end["gait_halt"].as_str().unwrap_or("no reason given")
+        );
     }
-    let log = args.log_dir.join(&log_name);
-    summarize(&log)?;
-    let dir = octopus_report::report_dir_for(&log);
-    let report = octopus_report::generate(&log, &dir, &octopus_report::ReportOptions::default())?;
-    println!("report: {}", report.summary_path.display());
     Ok(())
 }
 

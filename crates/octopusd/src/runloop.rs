@@ -86,7 +86,21 @@ pub fn spawn(
                 p.stats.record(wake.latency_ns, compute_ns, wake.missed);
                 rec.overruns = p.stats.snapshot_overruns();
                 let body = rec.truth.map(|t| t.body_position_m);
-                p.telemetry.push(rec);
+                if p.pacing == Pacing::AsFastAsPossible {
+                    // A simulation faster than real time has no deadline to
+                    // keep: wait for the writer instead of dropping records.
+                    let mut r = rec;
+                    while let Err(back) = p.telemetry.try_push(r) {
+                        if p.telemetry.is_abandoned() {
+                            p.telemetry.push(back); // counted as dropped
+                            break;
+                        }
+                        r = back;
+                        std::thread::sleep(std::time::Duration::from_micros(200));
+                    }
+                } else {
+                    p.telemetry.push(rec);
+                }
                 cycles += 1;
                 if cycles % SNAPSHOT_EVERY == 0 {
                     let _ = p.side.snapshots.push(p.controller.snapshot(body));
