@@ -23,7 +23,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the daemon (the default).
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// The main job: run the daemon on the simulated robot, walk onto the
     /// paper's bricks through the operator interface, write log and report.
     Demo(octopusd::demo::DemoArgs),
