@@ -1,0 +1,248 @@
+//! The daemon over real EtherCAT frames: `octopusd virtual-bus` serves the
+//! simulated robot as 18 emulated drives on one end of a veth pair, and
+//! `octopusd run --backend ethercat` drives it from the other end. Needs root
+//! (veth, raw sockets); without it the test says why and passes nothing.
+
+use std::io::Read;
+use std::os::unix::net::UnixStream;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use octopus_client::{Client, Request};
+
+struct Veth {
+    main: String,
+    sub: String,
+}
+
+impl Veth {
+    fn create(tag: &str) -> Option<Veth> {
+        let id = std::process::id() % 10_000;
+        let (main, sub) = (format!("oe{tag}{id}a"), format!("oe{tag}{id}b"));
+        let ok = Command::new("ip")
+            .args(["link", "add", &main, "type", "veth", "peer", "name", &sub])
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false);
+        if !ok {
+            eprintln!("SKIP: cannot create a veth pair (needs root and iproute2)");
+            return None;
+        }
+        for i in [&main, &sub] {
+            Command::new("ip")
+                .args(["link", "set", i, "up"])
+                .status()
+                .ok();
+        }
+        Some(Veth { main, sub })
+    }
+
+    fn set(&self, up: bool) {
+        let state = if up { "up" } else { "down" };
+        Command::new("ip")
+            .args(["link", "set", &self.main, state])
+            .status()
+            .unwrap();
+    }
+}
+
+impl Drop for Veth {
+    fn drop(&mut self) {
+        let _ = Command::new("ip")
+            .args(["link", "del", &self.main])
+            .status();
+    }
+}
+
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn sigterm(p: &mut Proc) -> (bool, String) {
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(p.0.id() as i32, libc::SIGTERM) };
+    let st = p.0.wait().unwrap();
+    let mut err = String::new();
+    if let Some(mut e) = p.0.stderr.take() {
+        e.read_to_string(&mut err).unwrap();
+    }
+    (st.success(), err)
+}
+
+struct Rig {
+    veth: Veth,
+    bus: Proc,
+    daemon: Proc,
+    socket: PathBuf,
+    dir: PathBuf,
+}
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn rig(tag: &str, scenario: &str) -> Option<Rig> {
+    let veth = Veth::create(tag)?;
+    let dir = std::env::temp_dir().join(format!("octopusd-ecat-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Frame and watchdog budgets for a shared, loaded test machine (the
+    // robot's defaults are 0.9 ms and 100 ms).
+    let cfg = dir.join("ethercat.toml");
+    std::fs::write(
+        &cfg,
+        "[ethercat]\npdu_timeout_us = 50000\nmailbox_timeout_ms = 1000\n\
+         sm_watchdog_ms = 500\ndc_static_sync_iterations = 100\n",
+    )
+    .unwrap();
+    let bus = Proc(
+        Command::new(env!("CARGO_BIN_EXE_octopusd"))
+            .args([
+                "virtual-bus",
+                "--interface",
+                &veth.sub,
+                "--scenario",
+                scenario,
+            ])
+            .stdin(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let socket = dir.join("d.sock");
+    let daemon = Proc(
+        Command::new(env!("CARGO_BIN_EXE_octopusd"))
+            .args([
+                "run",
+                "--fast",
+                "--backend",
+                "ethercat",
+                "--interface",
+                &veth.main,
+            ])
+            .arg("--ethercat-config")
+            .arg(&cfg)
+            .arg("--socket")
+            .arg(&socket)
+            .arg("--log-dir")
+            .arg(&dir)
+            .args(["--log-name", "run.mcap"])
+            .stdin(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let t0 = Instant::now();
+    while UnixStream::connect(&socket).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "octopusd did not bring the EtherCAT segment up"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Some(Rig {
+        veth,
+        bus,
+        daemon,
+        socket,
+        dir,
+    })
+}
+
+fn status(c: &mut Client) -> serde_json::Value {
+    c.call(&Request::Status).unwrap().data.unwrap()
+}
+
+fn wait_until(c: &mut Client, what: &str, max_s: f64, done: impl Fn(&serde_json::Value) -> bool) {
+    let t0 = Instant::now();
+    loop {
+        let s = status(c);
+        if done(&s) {
+            return;
+        }
+        assert!(t0.elapsed().as_secs_f64() < max_s, "{what}: {s}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn ok(c: &mut Client, r: Request) {
+    let name = r.name();
+    let reply = c.call(&r).unwrap();
+    assert!(reply.ok, "{name}: {reply:?}");
+}
+
+#[test]
+fn brick_walk_over_ethercat_on_a_veth_pair() {
+    let Some(mut r) = rig("w", "bricks-20cm") else {
+        return;
+    };
+    let mut c = Client::connect(&r.socket).unwrap();
+    ok(&mut c, Request::Enable);
+    wait_until(&mut c, "enabled", 30.0, |s| s["mode"] == "home");
+    ok(&mut c, Request::Stand);
+    wait_until(&mut c, "standing", 60.0, |s| s["mode"] == "standing");
+    ok(
+        &mut c,
+        Request::Walk {
+            steps: 6,
+            stride_m: None,
+            heading_deg: 0.0,
+        },
+    );
+    wait_until(&mut c, "walking", 10.0, |s| s["mode"] == "walking");
+    wait_until(&mut c, "walk done", 240.0, |s| {
+        assert!(s["fault"].is_null() && s["mode"] != "halted", "{s}");
+        s["mode"] == "standing"
+    });
+    assert_eq!(status(&mut c)["steps_done"], 6);
+    let (ok_exit, err) = sigterm(&mut r.daemon);
+    assert!(ok_exit && err.contains("drives in the safe state"), "{err}");
+    let (_, bus_err) = sigterm(&mut r.bus);
+    assert!(bus_err.contains("0 rejected"), "{bus_err}");
+    let log = octopus_telemetry::read_log(&r.dir.join("run.mcap")).unwrap();
+    let count = |k: &str| log.events.iter().filter(|e| e.kind == k).count();
+    assert_eq!(count("step_done"), 6);
+    assert!(count("touchdown") >= 18, "{}", count("touchdown"));
+}
+
+#[test]
+fn link_down_for_a_second_faults_safely_and_recovers_by_reset() {
+    let Some(mut r) = rig("l", "flat") else {
+        return;
+    };
+    let mut c = Client::connect(&r.socket).unwrap();
+    ok(&mut c, Request::Enable);
+    wait_until(&mut c, "enabled", 30.0, |s| s["mode"] == "home");
+    r.veth.set(false);
+    std::thread::sleep(Duration::from_secs(1));
+    wait_until(&mut c, "bus fault", 10.0, |s| s["fault"] == "bus_fault");
+    // Motion is refused while faulted; the daemon keeps serving.
+    assert!(!c.call(&Request::Stand).unwrap().ok);
+    r.veth.set(true);
+    // The backend re-initialises once frames flow; the operator clears the fault.
+    let t0 = Instant::now();
+    loop {
+        let reply = c.call(&Request::ResetFault).unwrap();
+        assert!(reply.ok, "{reply:?}");
+        std::thread::sleep(Duration::from_millis(500));
+        let s = status(&mut c);
+        if s["mode"] == "home" && s["fault"].is_null() {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "did not recover: {s}"
+        );
+    }
+    let (ok_exit, err) = sigterm(&mut r.daemon);
+    assert!(ok_exit, "{err}");
+}
