@@ -206,11 +206,13 @@ fn free_swing_error_is_a_few_newtons_when_the_plant_reports_its_cycle_force() {
     }
 }
 
-/// Fails: with the simulator's default 2 sub-steps the free-swing peak is
-/// 92–97 N at the foot (body y) during every 0.5 m/s² ramp, from the
-/// end-of-cycle current sample described above. Kept to show the mismatch
-/// until the simulator reports the cycle-mean current (or the estimator
-/// models the drive's sampling); see the branch report.
+/// With the simulator's default 2 sub-steps the free-swing peak was 92–97 N
+/// at the foot (body y) during every 0.5 m/s² ramp, from an end-of-cycle
+/// current sample. The simulator now reports the cycle-mean current (as a
+/// drive reports its filtered current); the peak fell to at most 54.8 N
+/// (leg 3), the rest within 50 N. Still ignored: the remaining gap to the
+/// 1-sub-step value (37–42 N) is the mean of two sub-step currents against
+/// the sub-stepped motion, not yet modelled by the estimator.
 #[test]
 #[ignore]
 fn bug_free_swing_peak_from_end_of_cycle_current_sample() {

@@ -133,6 +133,10 @@ pub struct SimDrive {
     following_error: bool,
     error_code: u16,
     current_a: f64,
+    /// Sum and count of this cycle's sub-step currents: the feedback reports
+    /// their mean, as a drive reports its current filtered over the period.
+    current_sum_a: f64,
+    current_samples: u32,
     saturated: bool,
     stuck_at_m: Option<f64>,
     stuck_until_s: f64,
@@ -164,6 +168,8 @@ impl SimDrive {
             following_error: false,
             error_code: 0,
             current_a: 0.0,
+            current_sum_a: 0.0,
+            current_samples: 0,
             saturated: false,
             stuck_at_m: None,
             stuck_until_s: 0.0,
@@ -235,6 +241,8 @@ impl SimDrive {
         if self.stuck_at_m.is_some() && t_s >= self.stuck_until_s {
             self.stuck_at_m = None;
         }
+        self.current_sum_a = 0.0;
+        self.current_samples = 0;
         // The fault reaction (power stage off, brake per config) is reported
         // for one cycle, then the drive is in fault.
         if self.reaction_reported {
@@ -292,6 +300,7 @@ impl SimDrive {
         );
         if !powered {
             self.current_a = 0.0;
+            self.current_samples += 1;
             self.saturated = false;
             return DriveOutput {
                 motor_force_n: 0.0,
@@ -334,6 +343,8 @@ impl SimDrive {
         }
         self.saturated = i_cmd.abs() > c.peak_current_a;
         self.current_a = i_cmd.clamp(-c.peak_current_a, c.peak_current_a);
+        self.current_sum_a += self.current_a;
+        self.current_samples += 1;
         DriveOutput {
             motor_force_n: self.current_a * c.force_per_amp_n,
             braked: false,
@@ -386,7 +397,12 @@ impl SimDrive {
         } else {
             0.0
         };
-        let mut i = self.current_a + noise_a + spike;
+        let mean_a = if self.current_samples > 0 {
+            self.current_sum_a / self.current_samples as f64
+        } else {
+            self.current_a
+        };
+        let mut i = mean_a + noise_a + spike;
         if cfg.current_quantum_a > 0.0 {
             i = (i / cfg.current_quantum_a).round() * cfg.current_quantum_a;
         }
