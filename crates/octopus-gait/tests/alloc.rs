@@ -5,7 +5,7 @@
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use common::{Brick, Plant, Terrain};
 use octopus_gait::{Gait, GaitCommand, GaitConfig, GaitEvent, GaitState, LegEvent};
@@ -13,15 +13,26 @@ use octopus_robot::RobotDescription;
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+// Per thread: the test harness's own threads may allocate meanwhile (they
+// made a process-wide counter flaky); only this test's thread is counted.
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_one() {
+    // `try_with`: the allocator may run while thread-locals are torn down.
+    let _ = COUNTING.try_with(|c| {
+        if c.get() {
+            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        }
+    });
+}
 
 // SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -32,9 +43,7 @@ unsafe impl GlobalAlloc for Counting {
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -46,11 +55,11 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn gait_step_never_allocates() {
     // The counter works: a box while counting is seen.
-    COUNTING.store(true, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
     let probe = std::hint::black_box(Box::new(7u64));
-    COUNTING.store(false, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(false));
     assert_eq!(*probe, 7);
-    assert_eq!(ALLOCATIONS.swap(0, Ordering::SeqCst), 1);
+    assert_eq!(ALLOCATIONS.with(|a| a.replace(0)), 1);
     let robot = RobotDescription::octopus3();
     let terrain = Terrain {
         bricks: vec![Brick::new(0.15, 0.7, -0.85, -3.0, 0.2)],
@@ -66,9 +75,9 @@ fn gait_step_never_allocates() {
         }
         loop {
             let inputs = plant.inputs();
-            COUNTING.store(true, Ordering::SeqCst);
+            COUNTING.with(|c| c.set(true));
             let out = gait.step(&inputs);
-            COUNTING.store(false, Ordering::SeqCst);
+            COUNTING.with(|c| c.set(false));
             cycles += 1;
             blocked += out
                 .legs
@@ -114,7 +123,7 @@ fn gait_step_never_allocates() {
         "blocked {blocked}, raised {raised}"
     );
     assert_eq!(
-        ALLOCATIONS.load(Ordering::SeqCst),
+        ALLOCATIONS.with(|a| a.get()),
         0,
         "allocations in {cycles} cycles"
     );
