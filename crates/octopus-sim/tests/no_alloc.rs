@@ -5,25 +5,42 @@
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use common::*;
 use nalgebra::Vector3;
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+// Per thread, so the test harness's own threads cannot make it flaky.
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
 
+fn count_one() {
+    let _ = COUNTING.try_with(|c| {
+        if c.get() {
+            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        }
+    });
+}
+
+// SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
+        // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
         unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new: usize) -> *mut u8 {
+        count_one();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new) }
     }
 }
 
@@ -52,12 +69,17 @@ fn exchange_does_not_allocate() {
     sim.set_foot_external_force(4, Vector3::new(0.0, -20.0, 0.0))
         .unwrap();
     let mut h = Holder::new(targets[0]);
-    COUNTING.store(true, Ordering::SeqCst);
+    // The counter works: a box while counting is seen.
+    COUNTING.with(|c| c.set(true));
+    let probe = std::hint::black_box(Box::new(7u64));
+    COUNTING.with(|c| c.set(false));
+    assert_eq!((*probe, ALLOCATIONS.with(|a| a.replace(0))), (7, 1));
+    COUNTING.with(|c| c.set(true));
     for t in &targets {
         h.targets = *t;
         h.step(&mut sim);
     }
-    COUNTING.store(false, Ordering::SeqCst);
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0);
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(ALLOCATIONS.with(|a| a.get()), 0);
     assert!(sim.time_s() > 1.4);
 }
