@@ -45,7 +45,8 @@ fn a_short_simulated_walk_is_reported_faithfully() {
         records.push(rec);
     };
     ctl.handle(ControlCommand::Enable).unwrap();
-    for _ in 0..100 {
+    // Enable, then the controller's settling time before it accepts motion.
+    for _ in 0..(50 + octopusd::controller::SETTLE_CYCLES) {
         step(&mut ctl, &mut records);
     }
     ctl.handle(ControlCommand::Stand).unwrap();
