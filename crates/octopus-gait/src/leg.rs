@@ -26,6 +26,55 @@ use crate::workspace::{HeightLimit, Workspace};
 const SEARCH_DEPTH_M: f64 = 2.0;
 /// A height gain below this counts as none (m).
 const MIN_GAIN_M: f64 = 1e-3;
+/// Height step of the search for a forward path's ceiling (m).
+const CEILING_STEP_M: f64 = 0.005;
+/// Bisections refining that ceiling.
+const CEILING_BISECTIONS: u32 = 10;
+
+/// The highest foot height in `[floor_y, from.y]` from which the horizontal
+/// move from `from` to `goal` (x, z) stays inside the workspace all the way.
+/// Near the top of a leg's workspace (the actuators close to their minimum
+/// strokes) the admissible region narrows: a foot lifted to the height limit
+/// may not be able to move forward at all, and a swing planned there would
+/// come down short of its foothold. `None` when no such height exists.
+fn forward_ceiling_y(
+    ws: &Workspace,
+    leg: usize,
+    from: &Vec3,
+    goal: &Vec3,
+    floor_y: f64,
+) -> Option<f64> {
+    let ok = |y: f64| {
+        let a = Vec3::new(from.x, y, from.z);
+        let b = Vec3::new(goal.x, y, goal.z);
+        ws.admits(leg, &a, HeightLimit::Enforced)
+            && ws.farthest_along(leg, &a, &b, HeightLimit::Enforced) == b
+    };
+    if ok(from.y) {
+        return Some(from.y);
+    }
+    let mut bad = from.y;
+    let mut good = None;
+    let mut y = from.y - CEILING_STEP_M;
+    while y >= floor_y - 1e-12 {
+        if ok(y) {
+            good = Some(y);
+            break;
+        }
+        bad = y;
+        y -= CEILING_STEP_M;
+    }
+    let mut good = good?;
+    for _ in 0..CEILING_BISECTIONS {
+        let mid = 0.5 * (good + bad);
+        if ok(mid) {
+            good = mid;
+        } else {
+            bad = mid;
+        }
+    }
+    Some(good)
+}
 
 /// What a leg is doing this cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -199,6 +248,8 @@ pub(crate) struct LegMachine {
     obstacle_gate: FlagGate,
     wait_s: f64,
     blocked_at_m: Vec3,
+    /// Second stage of a back-off (the move up, after the move back).
+    back_off_up_to: Option<Vec3>,
     raise_m: f64,
     aborting: Option<HaltReason>,
     halt: Option<HaltReason>,
@@ -218,6 +269,7 @@ impl LegMachine {
             obstacle_gate: FlagGate::default(),
             wait_s: 0.0,
             blocked_at_m: target_m,
+            back_off_up_to: None,
             raise_m: 0.0,
             aborting: None,
             halt: None,
@@ -297,7 +349,12 @@ impl LegMachine {
         self.halt = None;
         self.raise_m = 0.0;
         let up = Vec3::new(start.x, start.y + cfg.step_lift_m, start.z);
-        let top = ws.farthest_along(self.index, &start, &up, HeightLimit::Enforced);
+        let mut top = ws.farthest_along(self.index, &start, &up, HeightLimit::Enforced);
+        // Not so high that the foot cannot move forward from there.
+        if let Some(y) = forward_ceiling_y(ws, self.index, &top, &goal_m, start.y) {
+            top.y = y;
+        }
+        self.back_off_up_to = None;
         self.seg = Segment::new(start, top, &cfg.swing);
         self.phase = LegPhase::Lift;
         LegEvent::LiftOff
@@ -329,11 +386,16 @@ impl LegMachine {
     /// The retry after a back-off: forward to the planned foothold, but at
     /// least `retry_forward_m` past the point where the foot was blocked.
     fn start_retry(&mut self, ws: &Workspace, cfg: &GaitConfig) {
+        let goal = self.retry_goal(cfg);
+        self.start_forward(goal, ws, cfg);
+    }
+
+    /// Where a retry aims: the planned foothold, but at least
+    /// `retry_forward_m` past the point where the foot was blocked.
+    fn retry_goal(&self, cfg: &GaitConfig) -> Vec3 {
         let b = self.blocked_at_m;
         let along = (self.goal_m - b).dot(&self.dir);
-        let ext = along.max(cfg.retry_forward_m);
-        let goal = b + self.dir * ext;
-        self.start_forward(goal, ws, cfg);
+        b + self.dir * along.max(cfg.retry_forward_m)
     }
 
     /// Gives up on the obstacle: back off without rising, then land.
@@ -345,6 +407,7 @@ impl LegMachine {
         };
         self.aborting = Some(reason);
         self.raise_m = 0.0;
+        self.back_off_up_to = None;
         let from = self.target_m;
         let to = from - self.dir * cfg.back_off_back_m;
         let end = ws.farthest_along(self.index, &from, &to, HeightLimit::Enforced);
@@ -366,30 +429,30 @@ impl LegMachine {
         }
         self.retries += 1;
         self.blocked_at_m = foot;
-        let mut to = foot - self.dir * cfg.back_off_back_m;
-        to.y += cfg.back_off_up_m;
-        // Back first at the blocked height if the full diagonal leaves the
-        // workspace, then as high as the workspace and height limit allow.
-        let mut end = ws.farthest_along(self.index, &foot, &to, HeightLimit::Enforced);
-        if end.y - foot.y < cfg.back_off_up_m - MIN_GAIN_M {
-            let back = ws.farthest_along(
-                self.index,
-                &foot,
-                &(foot - self.dir * cfg.back_off_back_m),
-                HeightLimit::Enforced,
-            );
-            let up = Vec3::new(back.x, back.y + cfg.back_off_up_m, back.z);
-            let top = ws.farthest_along(self.index, &back, &up, HeightLimit::Enforced);
-            // Prefer the path that backs away, unless the diagonal gains more.
-            if top.y >= end.y - 1e-9 {
-                end = top;
-            }
+        // Straight back first, clear of the obstacle's face, then up: moving
+        // up while still pressed against the face would drag the foot (and
+        // the body) down by the face's friction.
+        let back = ws.farthest_along(
+            self.index,
+            &foot,
+            &(foot - self.dir * cfg.back_off_back_m),
+            HeightLimit::Enforced,
+        );
+        let up = Vec3::new(back.x, foot.y + cfg.back_off_up_m, back.z);
+        let mut top = ws.farthest_along(self.index, &back, &up, HeightLimit::Enforced);
+        // Only as high as the retry can still move forward from.
+        let retry_goal = self.retry_goal(cfg);
+        match forward_ceiling_y(ws, self.index, &top, &retry_goal, back.y) {
+            Some(y) => top.y = y,
+            None => top.y = back.y,
         }
-        let gained = end.y - foot.y;
+        let gained = top.y - foot.y;
         self.raise_m = (cfg.back_off_up_m - gained).max(0.0);
         if self.raise_m < MIN_GAIN_M {
             self.raise_m = 0.0;
         }
+        self.back_off_up_to = Some(top);
+        let end = back;
         self.seg = Segment::new(foot, end, &cfg.recovery);
         self.phase = LegPhase::BackOff;
         LegEvent::Blocked {
@@ -460,6 +523,10 @@ impl LegMachine {
             LegPhase::BackOff => {
                 self.target_m = self.seg.advance(dt_s);
                 if !self.seg.is_done() {
+                    return None;
+                }
+                if let Some(top) = self.back_off_up_to.take() {
+                    self.seg = Segment::new(self.target_m, top, &cfg.recovery);
                     return None;
                 }
                 if self.aborting.is_some() {

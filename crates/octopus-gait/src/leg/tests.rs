@@ -130,9 +130,24 @@ fn lift_from_an_obstacle_is_planned_from_the_foot_and_the_height_limit() {
     // Standing on something 0.09 m high: only 0.03 m left below the limit.
     let start = cfg.standing_foot_m(4) + Vec3::new(0.0, 0.09, 0.0);
     let mut m = LegMachine::new(4, start);
-    m.start_swing(start + Vec3::new(0.0, 0.0, -0.1), &ws, &cfg);
+    let goal = start + Vec3::new(0.0, 0.0, -0.1);
+    m.start_swing(goal, &ws, &cfg);
     run_until_change(&mut m, flags(false, false), &ws, &cfg, 10_000);
-    assert!((m.target_m().y - (-cfg.min_foot_depth_m)).abs() < 1e-9);
+    let top = m.target_m();
+    // Up to the height limit, or just below it where the workspace's top
+    // (actuators near their minimum strokes) is too narrow to move forward:
+    // from the lift height the whole forward move must be admissible.
+    assert!(top.y <= -cfg.min_foot_depth_m + 1e-9);
+    assert!(top.y > -cfg.min_foot_depth_m - 0.02, "{top:?}");
+    let end = Vec3::new(goal.x, top.y, goal.z);
+    assert_eq!(ws.farthest_along(4, &top, &end, HeightLimit::Enforced), end);
+    // 1 mm higher, the forward move would not fit (or the limit forbids it).
+    let higher = top + Vec3::new(0.0, 0.001, 0.0);
+    let end_h = Vec3::new(goal.x, higher.y, goal.z);
+    assert!(
+        !ws.admits(4, &higher, HeightLimit::Enforced)
+            || ws.farthest_along(4, &higher, &end_h, HeightLimit::Enforced) != end_h
+    );
 }
 
 #[test]
@@ -160,4 +175,52 @@ fn no_ground_is_reported_after_the_latency_at_the_bottom() {
         m.halt(),
         Some(HaltReason::NoGround { leg: 2, .. })
     ));
+}
+
+#[test]
+fn back_off_stays_low_enough_to_retry_forward_near_the_workspace_top() {
+    // The case met on the simulated robot at a 0.10 m brick: the right front
+    // foot lifts from 0.1 m behind its footprint (the stance position after
+    // a body move), where the top of its workspace is narrow. Backing off
+    // to the very height limit there leaves no room to move forward again.
+    let (ws, cfg) = setup();
+    let start = cfg.standing_foot_m(3) + Vec3::new(0.0, 0.0, 0.1);
+    let goal = cfg.standing_foot_m(3) + Vec3::new(0.0, 0.0, -0.1);
+    let mut m = LegMachine::new(3, start);
+    m.start_swing(goal, &ws, &cfg);
+    run_until_change(&mut m, flags(false, false), &ws, &cfg, 10_000);
+    assert_eq!(m.phase(), LegPhase::Forward);
+    for _ in 0..300 {
+        m.step(DT, flags(false, false), &ws, &cfg);
+    }
+    let blocked = m.target_m();
+    assert!(matches!(
+        m.step(DT, flags(false, true), &ws, &cfg),
+        Some(LegEvent::Blocked { retry: 1, .. })
+    ));
+    // Back (straight, at the blocked height) first, then up.
+    for _ in 0..20 {
+        m.step(DT, flags(false, true), &ws, &cfg);
+        assert!(
+            (m.target_m().y - blocked.y).abs() < 1e-9,
+            "moves back before up"
+        );
+    }
+    let events = run_until_change(&mut m, flags(false, false), &ws, &cfg, 10_000);
+    assert_eq!(m.phase(), LegPhase::WaitRaise, "{events:?}");
+    let backed = m.target_m();
+    let want = match events.last() {
+        Some(LegEvent::RaiseRequested { raise_m }) => *raise_m,
+        e => panic!("{e:?}"),
+    };
+    // What the back-off did not climb, the body raise must give.
+    assert!((backed.y - blocked.y + want - cfg.back_off_up_m).abs() < 1e-9);
+    m.resume_after_raise(&ws, &cfg);
+    run_until_change(&mut m, flags(false, false), &ws, &cfg, 10_000);
+    assert_eq!(m.phase(), LegPhase::Down);
+    assert!(
+        (m.target_m().z - goal.z).abs() < 1e-9,
+        "the retry reached the foothold: {:?}",
+        m.target_m()
+    );
 }
