@@ -11,13 +11,13 @@ use octopusd::link::ControlCommand;
 
 /// Walks `steps` default strides on `scenario` and checks the outcome;
 /// `tops[i]` is the box whose top right leg `i + 4` must end on.
-fn onto_bricks(scenario: &str, steps: u32, tops: [usize; 3]) {
+fn onto_bricks(scenario: &str, steps: u32, stride_m: Option<f64>, tops: [usize; 3]) {
     let mut r = Run::builtin(scenario);
     r.enable_and_stand();
     let (a, b) = r.monitored(
         ControlCommand::Walk {
             steps,
-            stride_m: None,
+            stride_m,
             heading_rad: 0.0,
         },
         1_000_000,
@@ -51,8 +51,9 @@ fn onto_bricks(scenario: &str, steps: u32, tops: [usize; 3]) {
     assert!(r.stats.side_hit_cycles[3..].iter().any(|&c| c > 0), "{ctx}");
     r.assert_statically_stable();
     r.assert_safe(a.position_m.y, 3.0, 0.03);
-    // The body rose onto the bricks: the highest stance foot back at the
-    // standing height, so by the height of the highest top a right foot is on.
+    // The body rose onto the bricks (the highest stance foot back at the
+    // standing height), less where the left feet reach the bottom of their
+    // workspace first, never more.
     let top = t.feet[3..]
         .iter()
         .map(|f| f.position_world_m.y)
@@ -60,7 +61,7 @@ fn onto_bricks(scenario: &str, steps: u32, tops: [usize; 3]) {
         - t.feet[0].position_world_m.y;
     let rise = b.position_m.y - a.position_m.y;
     assert!(
-        (rise - top).abs() < 0.02,
+        rise > top - 0.03 && rise < top + 0.01,
         "body rose {rise:.3} m, brick {top:.3} m: {ctx}"
     );
     eprintln!(
@@ -77,15 +78,24 @@ fn onto_bricks(scenario: &str, steps: u32, tops: [usize; 3]) {
 
 #[test]
 fn right_feet_step_onto_a_10cm_brick() {
-    // Brick from z = -0.90 to -2.50: after 17 steps the rear right foot is
-    // 0.15 m past its near edge, the front right foot 0.15 m before its far one.
-    onto_bricks("brick-10cm", 17, [0, 0, 0]);
+    // Brick from z = -0.90 to -2.50: after 17 steps of 0.1 m the rear right
+    // foot is 0.15 m past its near edge, the front right foot 0.15 m before
+    // its far one.
+    onto_bricks("brick-10cm", 17, Some(0.1), [0, 0, 0]);
 }
 
 #[test]
 fn right_feet_step_onto_the_first_then_the_second_layer() {
-    // First layer from z = -0.90, second from -1.60: after 18 steps the rear
-    // right foot stands on the first layer, the middle and front ones on the
-    // second (box 1).
-    onto_bricks("bricks-20cm", 18, [1, 1, 0]);
+    // First layer from z = -0.90, second from -1.60: after 18 steps of
+    // 0.1 m (the default stride) the rear right foot stands on the first
+    // layer (0.25 m past its edge), the middle and front ones on the second
+    // (box 1). This is the walk `octopusd demo` should run.
+    onto_bricks("bricks-20cm", 18, None, [1, 1, 0]);
+}
+
+#[test]
+fn twelve_longer_strides_climb_both_layers_too() {
+    // The demo's 12 steps reach the same end with 0.15 m strides
+    // (`octopusd demo --stride 0.15`).
+    onto_bricks("bricks-20cm", 12, Some(0.15), [1, 1, 0]);
 }

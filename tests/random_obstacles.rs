@@ -60,7 +60,7 @@ fn run_seed(seed: u64) -> Result<String, String> {
         let ctx = r.summary();
         assert_eq!(r.halt_reason(), None, "{ctx}");
         let advance = -(b.position_m.z - a.position_m.z);
-        let want = f64::from(STEPS) * 0.1;
+        let want = f64::from(STEPS) * default_gait().default_step_m;
         assert!(
             (advance - want).abs() < 0.05 * want,
             "advanced {advance:.3} m: {ctx}"

@@ -100,6 +100,11 @@ pub struct Stats {
     /// Per leg: cycles supported mostly by a brick's edge or side (a foot
     /// that came down on the edge).
     pub edge_support_cycles: [u64; 6],
+    /// Smallest estimated body-y force on a foot the gait held in stance
+    /// while walking (N): the margin of the detector's lift-off threshold.
+    pub min_stance_estimate_n: f64,
+    /// Smallest true vertical force on a foot the gait held in stance (N).
+    pub min_stance_truth_n: f64,
     /// Per leg: number of distinct true touchdowns (air → support).
     pub touchdowns: [u32; 6],
     /// Per leg: cycles in the air (no support).
@@ -121,6 +126,8 @@ impl Default for Stats {
             max_stroke_excess_m: (f64::NEG_INFINITY, 0),
             side_hit_cycles: [0; 6],
             edge_support_cycles: [0; 6],
+            min_stance_estimate_n: f64::INFINITY,
+            min_stance_truth_n: f64::INFINITY,
             touchdowns: [0; 6],
             air_cycles: [0; 6],
         }
@@ -286,6 +293,20 @@ impl Run {
                 s.edge_support_cycles[i] += 1;
             }
         }
+        if matches!(
+            self.ctl.gait_state(),
+            GaitState::Walking | GaitState::Turning
+        ) {
+            for i in 0..6 {
+                // Phase code 0 = stance (octopusd::controller::phase_code).
+                if self.last.leg_phase[i] == 0 {
+                    s.min_stance_estimate_n =
+                        s.min_stance_estimate_n.min(self.last.foot_force_n[i][1]);
+                    s.min_stance_truth_n =
+                        s.min_stance_truth_n.min(t.feet[i].contact_force_world_n.y);
+                }
+            }
+        }
         s.min_support = s.min_support.min(left + right);
         s.min_left = s.min_left.min(left);
         s.min_right = s.min_right.min(right);
@@ -440,7 +461,7 @@ impl Run {
         let t = self.truth();
         let s = &self.stats;
         format!(
-            "t {:.2} s, state {:?}, halt {:?}, body {:.3?}, support min {} (L {} R {}), margin min {:.3} m, roll {:.2}° pitch {:.2}°, body y {:.3}..{:.3} m, stroke excess {:.4} m (axis {}), side hits {:?}, edge support {:?}, touchdowns {:?}, retries {}, feet {:?}",
+            "t {:.2} s, state {:?}, halt {:?}, body {:.3?}, support min {} (L {} R {}), margin min {:.3} m, roll {:.2}° pitch {:.2}°, body y {:.3}..{:.3} m, stroke excess {:.4} m (axis {}), side hits {:?}, edge support {:?}, touchdowns {:?}, retries {}, stance force min est {:.0} N truth {:.0} N, feet {:?}",
             t.time_s,
             self.ctl.gait_state(),
             self.halt_reason(),
@@ -459,6 +480,8 @@ impl Run {
             s.edge_support_cycles,
             s.touchdowns,
             self.events_of("blocked_retry").count(),
+            s.min_stance_estimate_n,
+            s.min_stance_truth_n,
             t.feet.map(|f| f.surface),
         )
     }
