@@ -736,13 +736,24 @@ impl Gait {
     }
 
     /// Halts when a supporting foot has had no touchdown flag for longer
-    /// than the detection latency (standing and walking only; the flags are
-    /// meaningless at home and while standing up or sitting down).
+    /// than the detection latency and the feet that still report contact
+    /// no longer hold the robot: fewer than three, all on one side, or the
+    /// centre of mass within `min_stability_margin_m` of their polygon's
+    /// edge (standing and walking only; the flags are meaningless at home
+    /// and while standing up or sitting down).
+    ///
+    /// On six feet the load split is statically indeterminate: a 270 kg
+    /// robot can leave one foot with ~100 N (measured in simulation), near
+    /// the detector's lift-off threshold, while five others carry it. That
+    /// is not a lost support; lifting the other tripod off it would be,
+    /// which [`Gait::supporting_tripod_ready`] refuses.
     fn check_support_flags(&mut self, inputs: &GaitInputs) -> bool {
         if !matches!(self.mode, Mode::Standing | Mode::Walk(..)) {
             self.contact_lost_s = [0.0; LEG_COUNT];
             return true;
         }
+        let latency = self.cfg.detection_latency_s;
+        let mut first_lost = None;
         for i in 0..LEG_COUNT {
             let supporting = self.legs[i].phase() == LegPhase::Stance;
             if supporting && !inputs.legs[i].ground_contact {
@@ -750,8 +761,44 @@ impl Gait {
             } else {
                 self.contact_lost_s[i] = 0.0;
             }
-            if self.contact_lost_s[i] > self.cfg.detection_latency_s {
-                self.halt(HaltReason::SupportLost { leg: i as u8 + 1 });
+            if self.contact_lost_s[i] > latency && first_lost.is_none() {
+                first_lost = Some(i);
+            }
+        }
+        let Some(lost) = first_lost else {
+            return true;
+        };
+        let carrying = |i: usize| {
+            self.legs[i].phase() == LegPhase::Stance && self.contact_lost_s[i] <= latency
+        };
+        let (mut left, mut right) = (0, 0);
+        for i in (0..LEG_COUNT).filter(|&i| carrying(i)) {
+            match self.sides[i] {
+                Side::Left => left += 1,
+                Side::Right => right += 1,
+            }
+        }
+        let feet = self.targets();
+        let margin = self.margin_of(&feet, carrying);
+        if left >= 1 && right >= 1 && left + right >= 3 && margin >= self.cfg.min_stability_margin_m
+        {
+            return true;
+        }
+        self.halt(HaltReason::SupportLost {
+            leg: lost as u8 + 1,
+        });
+        false
+    }
+
+    /// Before a tripod lifts, every foot of the other one must report
+    /// contact: it is about to carry the robot alone. Waits while a flag is
+    /// off for less than the detection latency, then halts.
+    fn supporting_tripod_ready(&mut self, group: &[usize; 3], inputs: &GaitInputs) -> bool {
+        for i in (0..LEG_COUNT).filter(|i| !group.contains(i)) {
+            if !inputs.legs[i].ground_contact {
+                if self.contact_lost_s[i] > self.cfg.detection_latency_s {
+                    self.halt(HaltReason::SupportLost { leg: i as u8 + 1 });
+                }
                 return false;
             }
         }
@@ -813,6 +860,9 @@ impl Gait {
         let group = self.tripods[w.group];
         match w.phase {
             WalkPhase::StartSwing => {
+                if !self.supporting_tripod_ready(&group, inputs) {
+                    return;
+                }
                 let feet = self.targets();
                 let margin = self.margin_of(&feet, |i| !group.contains(&i));
                 if margin < self.cfg.min_stability_margin_m {

@@ -225,17 +225,21 @@ fn standing_support_is_all_six_legs_with_a_wide_margin() {
     assert!((s.margin_m - slanted).abs() < 0.01, "{}", s.margin_m);
 }
 
-#[test]
-fn a_supporting_foot_that_loses_contact_halts_the_gait() {
-    let mut g = standing();
-    let mut inp = GaitInputs {
+fn all_in_contact(g: &Gait) -> GaitInputs {
+    GaitInputs {
         dt_s: 0.001,
         legs: std::array::from_fn(|i| LegInput {
             foot_m: g.legs[i].target_m(),
             ground_contact: true,
             obstacle_contact: false,
         }),
-    };
+    }
+}
+
+#[test]
+fn supporting_feet_that_lose_contact_halt_the_gait_when_the_rest_cannot_hold_it() {
+    let mut g = standing();
+    let mut inp = all_in_contact(&g);
     // A flicker shorter than the detection latency is tolerated.
     inp.legs[4].ground_contact = false;
     for _ in 0..50 {
@@ -243,11 +247,44 @@ fn a_supporting_foot_that_loses_contact_halts_the_gait() {
     }
     inp.legs[4].ground_contact = true;
     g.step(&inp);
+    // One foot unloaded for good while five others hold the centre of mass:
+    // on six feet the load split is indeterminate, a light foot is no fault.
     inp.legs[4].ground_contact = false;
+    for _ in 0..300 {
+        assert_eq!(g.step(&inp).state, GaitState::Standing);
+    }
+    // Legs 4 and 6 as well: only the left side reports contact.
+    inp.legs[3].ground_contact = false;
+    inp.legs[5].ground_contact = false;
     let mut out = g.step(&inp);
     for _ in 0..200 {
         out = g.step(&inp);
     }
     assert_eq!(out.state, GaitState::Halted);
-    assert_eq!(out.last_fault, Some(HaltReason::SupportLost { leg: 5 }));
+    assert_eq!(out.last_fault, Some(HaltReason::SupportLost { leg: 4 }));
+}
+
+#[test]
+fn a_tripod_does_not_lift_off_a_supporting_tripod_foot_without_contact() {
+    let mut g = standing();
+    let mut inp = all_in_contact(&g);
+    // Leg 2 belongs to tripod 2-4-6, which carries the robot while 1-3-5
+    // (the first to swing) is in the air.
+    inp.legs[1].ground_contact = false;
+    g.command(GaitCommand::Walk {
+        steps: 2,
+        step_m: 0.1,
+        heading_rad: 0.0,
+    })
+    .unwrap();
+    let mut out = g.step(&inp);
+    for _ in 0..300 {
+        out = g.step(&inp);
+        assert!(
+            out.legs.iter().all(|l| l.phase == LegPhase::Stance),
+            "no leg lifts"
+        );
+    }
+    assert_eq!(out.state, GaitState::Halted);
+    assert_eq!(out.last_fault, Some(HaltReason::SupportLost { leg: 2 }));
 }
