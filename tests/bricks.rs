@@ -34,7 +34,7 @@ fn onto_bricks(scenario: &str, steps: u32, stride_m: Option<f64>, tops: [usize; 
             leg + 1
         );
         assert!(
-            t.feet[leg].contact_force_world_n.y > 300.0,
+            t.feet[leg].contact_force_world_n.y > octopus_scenarios::SUPPORT_FORCE_N,
             "leg {} carries load: {ctx}",
             leg + 1
         );
@@ -65,7 +65,7 @@ fn onto_bricks(scenario: &str, steps: u32, stride_m: Option<f64>, tops: [usize; 
         "body rose {rise:.3} m, brick {top:.3} m: {ctx}"
     );
     eprintln!(
-        "{scenario}: {steps} steps, {:.3} m in {:.1} s, retries {}, body raises {}, rise {rise:.3} m, min margin {:.3} m, roll {:.2}° pitch {:.2}°",
+        "{scenario}: {steps} steps, {:.3} m in {:.1} s, retries {}, body raises {}, rise {rise:.3} m, min margin {:.3} m, roll {:.2}° pitch {:.2}°, lightest stance foot {:.0} N (estimate {:.0} N)",
         -(b.position_m.z - a.position_m.z),
         r.stats.cycles as f64 * 1e-3,
         r.events_of("blocked_retry").count(),
@@ -73,6 +73,8 @@ fn onto_bricks(scenario: &str, steps: u32, stride_m: Option<f64>, tops: [usize; 
         r.stats.min_margin_m,
         r.stats.max_roll_rad.to_degrees(),
         r.stats.max_pitch_rad.to_degrees(),
+        r.stats.min_stance_truth_n,
+        r.stats.min_stance_estimate_n,
     );
 }
 

@@ -100,10 +100,11 @@ pub struct Stats {
     /// Per leg: cycles supported mostly by a brick's edge or side (a foot
     /// that came down on the edge).
     pub edge_support_cycles: [u64; 6],
-    /// Smallest estimated body-y force on a foot the gait held in stance
-    /// while walking (N): the margin of the detector's lift-off threshold.
+    /// Smallest estimated body-y force on a foot of the supporting tripod
+    /// while the other tripod swings (N): the margin of the detector's
+    /// lift-off threshold, below which the gait halts (support lost).
     pub min_stance_estimate_n: f64,
-    /// Smallest true vertical force on a foot the gait held in stance (N).
+    /// Smallest true vertical force on a foot of the supporting tripod (N).
     pub min_stance_truth_n: f64,
     /// Per leg: number of distinct true touchdowns (air → support).
     pub touchdowns: [u32; 6],
@@ -296,7 +297,10 @@ impl Run {
         if matches!(
             self.ctl.gait_state(),
             GaitState::Walking | GaitState::Turning
-        ) {
+        ) && self.last.leg_phase.iter().filter(|&&p| p == 0).count() == 3
+        {
+            // Three stance feet carry the robot alone while the other
+            // tripod swings: each must keep its touchdown flag.
             for i in 0..6 {
                 // Phase code 0 = stance (octopusd::controller::phase_code).
                 if self.last.leg_phase[i] == 0 {
