@@ -3,8 +3,7 @@
 //! summary's numbers agree with the records the test wrote.
 
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveCommand};
-use octopus_estimation::EstimationConfig;
-use octopus_gait::{GaitConfig, GaitState};
+use octopus_gait::GaitState;
 use octopus_report::{ReportOptions, generate};
 use octopus_robot::RobotDescription;
 use octopus_sim::{Scenario, SimRobot};
@@ -25,8 +24,8 @@ fn a_short_simulated_walk_is_reported_faithfully() {
     let mut backend = Backend::Sim(Box::new(sim));
     let mut ctl = Controller::new(
         &robot,
-        &EstimationConfig::default(),
-        GaitConfig::default(),
+        &octopusd::daemon::estimation_config(None).unwrap(),
+        octopusd::daemon::gait_config(None).unwrap(),
         backend.cycle_period_s(),
     )
     .unwrap();

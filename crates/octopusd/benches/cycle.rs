@@ -7,8 +7,7 @@
 
 use divan::{Bencher, black_box};
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
-use octopus_estimation::EstimationConfig;
-use octopus_gait::{GaitConfig, GaitState};
+use octopus_gait::GaitState;
 use octopus_robot::RobotDescription;
 use octopus_sim::{Scenario, SimRobot};
 use octopus_telemetry::CycleRecord;
@@ -42,8 +41,8 @@ fn walking_rig() -> Rig {
     let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
     let ctl = Controller::new(
         &robot,
-        &EstimationConfig::default(),
-        GaitConfig::default(),
+        &octopusd::daemon::estimation_config(None).unwrap(),
+        octopusd::daemon::gait_config(None).unwrap(),
         0.001,
     )
     .unwrap();

@@ -81,6 +81,34 @@ pub struct DaemonEnd {
     pub log: LogSummary,
 }
 
+/// The daemon's estimator defaults (`config/estimation.toml`, built in): the
+/// paper's values except where the simulated robot showed they cannot work
+/// (see the file's comments and docs/gait-results.md).
+pub const DEFAULT_ESTIMATION_TOML: &str = include_str!("../../../config/estimation.toml");
+/// The daemon's gait defaults (`config/gait.toml`, built in).
+pub const DEFAULT_GAIT_TOML: &str = include_str!("../../../config/gait.toml");
+
+/// The estimator configuration from `path`, or the built-in defaults.
+pub fn estimation_config(path: Option<&Path>) -> Result<EstimationConfig> {
+    Ok(match path {
+        Some(p) => load_toml(p, |t| Ok(EstimationConfig::from_toml_str(t, p)?))?,
+        None => EstimationConfig::from_toml_str(
+            DEFAULT_ESTIMATION_TOML,
+            Path::new("<built-in config/estimation.toml>"),
+        )?,
+    })
+}
+
+/// The gait configuration from `path`, or the built-in defaults.
+pub fn gait_config(path: Option<&Path>) -> Result<GaitConfig> {
+    Ok(match path {
+        Some(p) => load_toml(p, |t| Ok(GaitConfig::from_toml_str(t)?))?,
+        None => {
+            GaitConfig::from_toml_str(DEFAULT_GAIT_TOML).context("<built-in config/gait.toml>")?
+        }
+    })
+}
+
 fn load_toml<T>(path: &Path, parse: impl FnOnce(&str) -> Result<T>) -> Result<T> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("{}: cannot read", path.display()))?;
@@ -118,14 +146,8 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         Some(p) => RobotDescription::load(p)?,
         None => RobotDescription::octopus3(),
     };
-    let est_cfg = match &opts.estimation {
-        Some(p) => load_toml(p, |t| Ok(EstimationConfig::from_toml_str(t, p)?))?,
-        None => EstimationConfig::default(),
-    };
-    let gait_cfg = match &opts.gait {
-        Some(p) => load_toml(p, |t| Ok(GaitConfig::from_toml_str(t)?))?,
-        None => GaitConfig::default(),
-    };
+    let est_cfg = estimation_config(opts.estimation.as_deref())?;
+    let gait_cfg = gait_config(opts.gait.as_deref())?;
     let mut metadata = BTreeMap::new();
     metadata.insert("robot".to_string(), robot.name.clone());
     metadata.insert(

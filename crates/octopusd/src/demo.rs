@@ -21,7 +21,8 @@ pub struct DemoArgs {
     #[arg(long, default_value = "runs")]
     pub log_dir: PathBuf,
     /// Tripod steps to walk.
-    #[arg(long, default_value_t = 12)]
+    /// (18 steps of 0.1 m take all three right feet onto the bricks.)
+    #[arg(long, default_value_t = 18)]
     pub steps: u32,
     /// Stride per step (m); default from the gait configuration.
     #[arg(long)]

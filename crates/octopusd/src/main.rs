@@ -45,10 +45,10 @@ struct RunArgs {
     /// Robot description (default: the built-in config/octopus3.toml).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Estimator configuration (default: the paper's values).
+    /// Estimator configuration (default: the built-in config/estimation.toml).
     #[arg(long)]
     estimation: Option<PathBuf>,
-    /// Gait configuration (default: the paper's values).
+    /// Gait configuration (default: the built-in config/gait.toml).
     #[arg(long)]
     gait: Option<PathBuf>,
     /// Drive backend.

@@ -6,8 +6,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
-use octopus_estimation::EstimationConfig;
-use octopus_gait::{GaitConfig, GaitState};
+use octopus_gait::GaitState;
 use octopus_robot::RobotDescription;
 use octopus_sim::{Scenario, SimRobot};
 use octopus_telemetry::CycleRecord;
@@ -52,8 +51,8 @@ fn ten_thousand_walking_cycles_allocate_nothing() {
     let mut sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
     let mut ctl = Controller::new(
         &robot,
-        &EstimationConfig::default(),
-        GaitConfig::default(),
+        &octopusd::daemon::estimation_config(None).unwrap(),
+        octopusd::daemon::gait_config(None).unwrap(),
         sim.cycle_period_s(),
     )
     .unwrap();
