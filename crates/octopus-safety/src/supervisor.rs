@@ -1,0 +1,389 @@
+//! The per-cycle supervisor: the last stage before the drives.
+
+use octopus_bus::BusFeedback;
+use octopus_bus::cia402::Cia402State;
+use octopus_kinematics::Vec3;
+use octopus_robot::RobotDescription;
+
+use crate::config::{ConfigError, SafetyConfig};
+use crate::shaping::AxisLimits;
+use crate::violation::{Reaction, Rule, Violation, ViolationSite};
+use crate::{AXES, LEGS};
+
+/// Violations one cycle reports; more are counted in
+/// [`SupervisedTargets::violations_lost`].
+pub const MAX_VIOLATIONS: usize = 8;
+
+/// Tolerance on "outside the physical stroke" (m): IK of a pose exactly at a
+/// stroke end may round a hair beyond it.
+const STROKE_TOLERANCE_M: f64 = 1e-6;
+
+/// Sites with their own rule state: 18 axes then 6 legs.
+const SITES: usize = AXES + LEGS;
+
+/// One cycle's input.
+#[derive(Debug, Clone, Copy)]
+pub struct SupervisorInput<'a> {
+    /// What the gait and the inverse kinematics want (m); may hold NaN/inf.
+    pub desired_m: &'a [f64; AXES],
+    /// The feedback read this cycle.
+    pub feedback: &'a BusFeedback,
+    /// Estimated force of the environment on each foot, body frame (N); may be NaN.
+    pub foot_force_n: &'a [Vec3; LEGS],
+    /// Per leg: the inverse kinematics failed for this cycle's foot target.
+    pub ik_failed: [bool; LEGS],
+}
+
+/// The supervisor's overall verdict for a cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// The desired targets went through unchanged.
+    Pass,
+    /// Some targets were shaped to the speed/acceleration/margin limits.
+    Limited,
+    /// Latched hold (cause in the command path): every axis comes to rest.
+    Hold,
+    /// Latched stop (cause in the mechanism/feedback): every axis comes to rest.
+    Stop,
+}
+
+/// What goes to the drives this cycle, and why.
+#[derive(Debug, Clone, Copy)]
+pub struct SupervisedTargets {
+    /// Targets to send (m): inside the stroke window, within the speed and
+    /// acceleration limits of the last targets.
+    pub targets_m: [f64; AXES],
+    /// Their rates (m/s).
+    pub rates_m_s: [f64; AXES],
+    /// The verdict.
+    pub verdict: Verdict,
+    /// The violation that latched the current hold/stop, if any.
+    pub latched: Option<Violation>,
+    violations: [Violation; MAX_VIOLATIONS],
+    count: u8,
+    /// Violations of this cycle that did not fit.
+    pub violations_lost: u8,
+}
+
+impl SupervisedTargets {
+    /// Violations that started this cycle (each rule and site is reported on
+    /// the cycle it begins, not again while it persists).
+    pub fn violations(&self) -> &[Violation] {
+        &self.violations[..self.count as usize]
+    }
+
+    fn push(&mut self, v: Violation) {
+        if (self.count as usize) < MAX_VIOLATIONS {
+            self.violations[self.count as usize] = v;
+            self.count += 1;
+        } else {
+            self.violations_lost = self.violations_lost.saturating_add(1);
+        }
+    }
+}
+
+/// Why a supervisor could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SupervisorError {
+    /// The configuration broke a rule.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The control period is not a positive finite number.
+    #[error("control period {dt_s} s: must be a finite number > 0")]
+    Period {
+        /// The period given.
+        dt_s: f64,
+    },
+}
+
+/// Checks every cycle's targets and feedback; holds or stops on a violation.
+///
+/// The drive interpolates targets at the fixed bus period, so the limits use
+/// the nominal period given at construction, not the measured loop time.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    config: SafetyConfig,
+    limits: [AxisLimits; AXES],
+    /// Physical strokes (no margin) (m).
+    strokes_m: [(f64, f64); AXES],
+    following: [u32; AXES],
+    current: [u32; AXES],
+    force: [u32; LEGS],
+    /// Per site, the rules active last cycle (bit = `Rule as u16`).
+    active: [u16; SITES],
+    latched: Option<Violation>,
+    out: SupervisedTargets,
+}
+
+impl Supervisor {
+    /// Builds the supervisor for `robot` at control period `dt_s`, starting at
+    /// rest at `start_m` (normally the measured lengths); allocates nothing.
+    pub fn new(
+        robot: &RobotDescription,
+        config: SafetyConfig,
+        dt_s: f64,
+        start_m: &[f64; AXES],
+    ) -> Result<Self, SupervisorError> {
+        config.validate(robot, std::path::Path::new("<safety config>"))?;
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(SupervisorError::Period { dt_s });
+        }
+        let mut limits = [AxisLimits {
+            lo_m: 0.0,
+            hi_m: 0.0,
+            max_speed_m_s: config.max_speed_m_s,
+            max_accel_m_s2: config.max_accel_m_s2,
+            dt_s,
+        }; AXES];
+        let mut strokes_m = [(0.0, 0.0); AXES];
+        for (i, leg) in robot.legs.iter().enumerate() {
+            for (a, s) in leg.geometry.strokes().iter().enumerate() {
+                let ax = i * 3 + a;
+                strokes_m[ax] = (s.min_m, s.max_m);
+                limits[ax].lo_m = s.min_m + config.stroke_margin_m;
+                limits[ax].hi_m = s.max_m - config.stroke_margin_m;
+            }
+        }
+        let mut s = Supervisor {
+            config,
+            limits,
+            strokes_m,
+            following: [0; AXES],
+            current: [0; AXES],
+            force: [0; LEGS],
+            active: [0; SITES],
+            latched: None,
+            out: SupervisedTargets {
+                targets_m: [0.0; AXES],
+                rates_m_s: [0.0; AXES],
+                verdict: Verdict::Pass,
+                latched: None,
+                violations: [Violation {
+                    rule: Rule::Stroke,
+                    site: ViolationSite::Axis(0),
+                    value: 0.0,
+                    limit: 0.0,
+                }; MAX_VIOLATIONS],
+                count: 0,
+                violations_lost: 0,
+            },
+        };
+        s.track(start_m);
+        Ok(s)
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &SafetyConfig {
+        &self.config
+    }
+
+    /// The limits of axis `ax`.
+    pub fn axis_limits(&self, ax: usize) -> &AxisLimits {
+        &self.limits[ax]
+    }
+
+    /// The last output.
+    pub fn last(&self) -> &SupervisedTargets {
+        &self.out
+    }
+
+    /// The violation that latched a hold/stop, if any.
+    pub fn latched(&self) -> Option<Violation> {
+        self.latched
+    }
+
+    /// While the drives are off: the targets follow `measured_m` at rest so
+    /// that enabling starts without a jump. Non-finite values keep the last
+    /// target. Does not clear a latched hold.
+    pub fn track(&mut self, measured_m: &[f64; AXES]) {
+        for (ax, m) in measured_m.iter().enumerate() {
+            if m.is_finite() {
+                self.out.targets_m[ax] = *m;
+            }
+            self.out.rates_m_s[ax] = 0.0;
+        }
+        self.following = [0; AXES];
+        self.current = [0; AXES];
+        self.force = [0; LEGS];
+    }
+
+    /// Clears a latched hold/stop (after the fault machine accepted a reset).
+    /// Motion resumes from the held targets: the gait must start from them.
+    pub fn release(&mut self) {
+        self.latched = None;
+        self.active = [0; SITES];
+        self.following = [0; AXES];
+        self.current = [0; AXES];
+        self.force = [0; LEGS];
+    }
+
+    /// Latches a hold from outside (a fault-machine reaction): the targets
+    /// come to rest as after a violation.
+    pub fn hold(&mut self, cause: Violation) {
+        if self.latched.is_none() {
+            self.latched = Some(cause);
+        }
+    }
+
+    fn report(
+        &mut self,
+        rule: Rule,
+        site: ViolationSite,
+        value: f64,
+        limit: f64,
+        now: &mut [u16; SITES],
+    ) {
+        let idx = match site {
+            ViolationSite::Axis(a) => a as usize,
+            ViolationSite::Leg(l) => AXES + l as usize,
+        };
+        let bit = 1u16 << (rule as u16);
+        now[idx] |= bit;
+        let v = Violation {
+            rule,
+            site,
+            value,
+            limit,
+        };
+        if self.active[idx] & bit == 0 {
+            self.out.push(v);
+        }
+        if rule.reaction() != Reaction::Limit && self.latched.is_none() {
+            self.latched = Some(v);
+        }
+    }
+
+    /// One cycle: checks `input` and returns the targets to send.
+    pub fn check(&mut self, input: &SupervisorInput<'_>) -> &SupervisedTargets {
+        self.out.count = 0;
+        self.out.violations_lost = 0;
+        let mut now = [0u16; SITES];
+        let mut limited = false;
+        let cfg = self.config;
+        // Feedback and forces first: they can latch a stop before any target moves.
+        for ax in 0..AXES {
+            let fb = &input.feedback.axes[ax];
+            let site = ViolationSite::Axis(ax as u8);
+            let bad = [fb.position_m, fb.velocity_m_s, fb.current_a]
+                .into_iter()
+                .find(|x| !x.is_finite());
+            if let Some(x) = bad {
+                self.report(Rule::NonFiniteFeedback, site, x, f64::INFINITY, &mut now);
+                continue;
+            }
+            let enabled = fb.status_word.state() == Cia402State::OperationEnabled;
+            let err = (self.out.targets_m[ax] - fb.position_m).abs();
+            self.following[ax] = if enabled && err > cfg.following_error_m {
+                self.following[ax].saturating_add(1)
+            } else {
+                0
+            };
+            if self.following[ax] >= cfg.following_error_cycles {
+                self.report(
+                    Rule::FollowingError,
+                    site,
+                    err,
+                    cfg.following_error_m,
+                    &mut now,
+                );
+            }
+            let i = fb.current_a.abs();
+            self.current[ax] = if enabled && i > cfg.current_limit_a {
+                self.current[ax].saturating_add(1)
+            } else {
+                0
+            };
+            if self.current[ax] >= cfg.current_cycles {
+                self.report(
+                    Rule::OverCurrent,
+                    site,
+                    fb.current_a,
+                    cfg.current_limit_a,
+                    &mut now,
+                );
+            }
+        }
+        for leg in 0..LEGS {
+            let site = ViolationSite::Leg(leg as u8);
+            let f = input.foot_force_n[leg];
+            let n = f.norm();
+            if !n.is_finite() {
+                self.force[leg] = 0;
+                self.report(Rule::NonFiniteForce, site, n, f64::INFINITY, &mut now);
+            } else {
+                self.force[leg] = if n > cfg.max_foot_force_n {
+                    self.force[leg].saturating_add(1)
+                } else {
+                    0
+                };
+                if self.force[leg] >= cfg.foot_force_cycles {
+                    self.report(Rule::FootForce, site, n, cfg.max_foot_force_n, &mut now);
+                }
+            }
+            if input.ik_failed[leg] {
+                self.report(Rule::IkFailed, site, leg as f64, 0.0, &mut now);
+            }
+        }
+        // The desired targets.
+        for ax in 0..AXES {
+            let site = ViolationSite::Axis(ax as u8);
+            let d = input.desired_m[ax];
+            let lim = self.limits[ax];
+            let (smin, smax) = self.strokes_m[ax];
+            let p = self.out.targets_m[ax];
+            let v = self.out.rates_m_s[ax];
+            if !d.is_finite() {
+                self.report(Rule::NonFiniteTarget, site, d, 0.0, &mut now);
+                continue;
+            }
+            if d < smin - STROKE_TOLERANCE_M {
+                self.report(Rule::Stroke, site, d, smin, &mut now);
+            } else if d > smax + STROKE_TOLERANCE_M {
+                self.report(Rule::Stroke, site, d, smax, &mut now);
+            }
+            let jump = (d - p).abs();
+            if jump > cfg.max_jump_m {
+                self.report(Rule::Continuity, site, jump, cfg.max_jump_m, &mut now);
+            }
+            let want = (d - p) / lim.dt_s;
+            if want.abs() > lim.max_speed_m_s {
+                self.report(
+                    Rule::Velocity,
+                    site,
+                    want.abs(),
+                    lim.max_speed_m_s,
+                    &mut now,
+                );
+            }
+            let dv = (want - v).abs() / lim.dt_s;
+            if dv > lim.max_accel_m_s2 {
+                self.report(Rule::Acceleration, site, dv, lim.max_accel_m_s2, &mut now);
+            }
+        }
+        self.active = now;
+        // Shape: toward the desired targets, or to rest when latched.
+        let hold = self.latched.is_some();
+        for ax in 0..AXES {
+            let d = input.desired_m[ax];
+            let p = self.out.targets_m[ax];
+            let v = self.out.rates_m_s[ax];
+            let goal = if hold || !d.is_finite() {
+                None
+            } else {
+                Some(d)
+            };
+            let (p2, _, shaped) = self.limits[ax].step(p, v, goal);
+            limited |= shaped && !hold;
+            self.out.rates_m_s[ax] = (p2 - p) / self.limits[ax].dt_s;
+            self.out.targets_m[ax] = p2;
+        }
+        self.out.latched = self.latched;
+        self.out.verdict = match self.latched {
+            Some(v) if v.rule.reaction() == Reaction::Stop => Verdict::Stop,
+            Some(_) => Verdict::Hold,
+            None if limited => Verdict::Limited,
+            None => Verdict::Pass,
+        };
+        &self.out
+    }
+}
