@@ -454,13 +454,15 @@ impl BusMonitor {
 }
 
 /// Turns overruns into a [`FaultEvent::Overruns`] with a leaky bucket: each
-/// overrun adds one, every `leak_cycles` clean cycles remove one; more than
-/// `budget` in the bucket trips. Isolated late cycles never trip it.
+/// overrun adds one, every `leak_cycles` cycles remove one; more than
+/// `budget` in the bucket trips. Overruns rarer than one per `leak_cycles`
+/// never trip it; a burst of `budget + 1` does.
 #[derive(Debug, Clone, Copy)]
 pub struct OverrunMonitor {
     budget: u32,
     leak_cycles: u32,
     level: u32,
+    /// Cycles since the last leak.
     clean: u32,
     tripped: bool,
 }
@@ -481,13 +483,11 @@ impl OverrunMonitor {
     pub fn cycle(&mut self, overran: bool) -> Option<FaultEvent> {
         if overran {
             self.level = self.level.saturating_add(1);
+        }
+        self.clean += 1;
+        if self.clean >= self.leak_cycles {
             self.clean = 0;
-        } else {
-            self.clean += 1;
-            if self.clean >= self.leak_cycles {
-                self.clean = 0;
-                self.level = self.level.saturating_sub(1);
-            }
+            self.level = self.level.saturating_sub(1);
         }
         if self.level > self.budget {
             if !self.tripped {
@@ -503,5 +503,344 @@ impl OverrunMonitor {
     /// Whether the loop is within budget (for [`Conditions::timing_ok`]).
     pub fn within_budget(&self) -> bool {
         self.level <= self.budget
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Rule, ViolationSite};
+    use DriveReaction as D;
+    use LegPhaseClass::{Stance, Swing};
+    use LegReaction as L;
+
+    /// Tripod 1 = legs 1, 3, 5 (indices 0, 2, 4) swinging, the other tripod in stance.
+    const T1_SWING: [LegPhaseClass; LEGS] = [Swing, Stance, Swing, Stance, Swing, Stance];
+    const ALL_STANCE: [LegPhaseClass; LEGS] = [Stance; LEGS];
+
+    fn viol(rule: Rule, site: ViolationSite) -> FaultEvent {
+        FaultEvent::Violation(Violation {
+            rule,
+            site,
+            value: 1.0,
+            limit: 0.5,
+        })
+    }
+
+    fn leg_drives(r: &Reactions, leg: usize) -> [D; 3] {
+        [
+            r.drives[leg * 3],
+            r.drives[leg * 3 + 1],
+            r.drives[leg * 3 + 2],
+        ]
+    }
+
+    #[test]
+    fn drive_fault_in_a_swing_leg_holds_everything_else() {
+        let mut m = FaultMachine::new();
+        // Leg 3 (index 2) swinging, its actuator 2 (axis 7) faults.
+        assert!(m.on_event(
+            FaultEvent::DriveFault {
+                axis: 7,
+                error_code: 0x7500
+            },
+            &T1_SWING,
+            42
+        ));
+        assert_eq!(m.state(), FaultState::Fault);
+        let r = m.reactions();
+        assert_eq!(leg_drives(r, 2), [D::Hold, D::Disable, D::Hold]);
+        assert_eq!(r.gait, GaitReaction::Halt);
+        // The failed leg was unloaded: the stance tripod holds and nothing
+        // else moves.
+        assert_eq!(r.legs, [L::Hold; LEGS]);
+        assert!(
+            r.drives
+                .iter()
+                .enumerate()
+                .all(|(a, d)| a == 7 || *d == D::Hold)
+        );
+        assert_eq!(m.cause().unwrap().cycle, 42);
+    }
+
+    #[test]
+    fn drive_fault_in_a_stance_leg_puts_the_swing_legs_down() {
+        let mut m = FaultMachine::new();
+        // Leg 4 (index 3, stance) actuator 1 (axis 9).
+        m.on_event(
+            FaultEvent::DriveFault {
+                axis: 9,
+                error_code: 1,
+            },
+            &T1_SWING,
+            5,
+        );
+        let r = m.reactions();
+        assert_eq!(leg_drives(r, 3), [D::Disable, D::Hold, D::Hold]);
+        assert_eq!(
+            r.legs,
+            [
+                L::PlaceDown,
+                L::Hold,
+                L::PlaceDown,
+                L::Hold,
+                L::PlaceDown,
+                L::Hold
+            ]
+        );
+        for leg in [0, 2, 4] {
+            assert_eq!(
+                leg_drives(r, leg),
+                [D::Run; 3],
+                "leg {} is lowered",
+                leg + 1
+            );
+        }
+        assert_eq!(r.gait, GaitReaction::Halt);
+    }
+
+    #[test]
+    fn drive_fault_while_all_stand_holds_all() {
+        let mut m = FaultMachine::new();
+        m.on_event(
+            FaultEvent::DriveFault {
+                axis: 0,
+                error_code: 1,
+            },
+            &ALL_STANCE,
+            5,
+        );
+        assert_eq!(m.reactions().legs, [L::Hold; LEGS]);
+        assert_eq!(m.reactions().drives[0], D::Disable);
+    }
+
+    #[test]
+    fn bus_fault_and_estop_quick_stop_every_drive_in_swing_and_stance() {
+        for phases in [T1_SWING, ALL_STANCE] {
+            for (ev, state) in [
+                (FaultEvent::BusFault { bad_cycles: 11 }, FaultState::Fault),
+                (FaultEvent::EStop, FaultState::EStop),
+            ] {
+                let mut m = FaultMachine::new();
+                m.on_event(ev, &phases, 1);
+                assert_eq!(m.state(), state);
+                assert_eq!(m.reactions().drives, [D::QuickStop; AXES]);
+                assert_eq!(m.reactions().legs, [L::Hold; LEGS]);
+                assert_eq!(m.reactions().gait, GaitReaction::Halt);
+                assert!(m.motion_blocked());
+            }
+        }
+    }
+
+    #[test]
+    fn overruns_hold_every_drive() {
+        for phases in [T1_SWING, ALL_STANCE] {
+            let mut m = FaultMachine::new();
+            m.on_event(FaultEvent::Overruns { count: 6 }, &phases, 1);
+            assert_eq!(m.reactions().drives, [D::Hold; AXES]);
+            assert_eq!(m.reactions().gait, GaitReaction::Halt);
+        }
+    }
+
+    #[test]
+    fn link_lost_finishes_the_step_and_needs_an_operator_to_reset() {
+        for phases in [T1_SWING, ALL_STANCE] {
+            let mut m = FaultMachine::new();
+            m.on_event(FaultEvent::LinkLost, &phases, 1);
+            assert_eq!(m.state(), FaultState::LinkLost);
+            let r = m.reactions();
+            assert_eq!(r.gait, GaitReaction::FinishStepThenStop);
+            assert_eq!(r.drives, [D::Run; AXES]);
+            assert_eq!(r.legs, [L::Normal; LEGS]);
+            assert!(m.motion_blocked());
+            let mut now = Conditions::CLEAR;
+            now.operator_present = false;
+            assert_eq!(m.reset(&now), Err(ResetRefused::NoOperator));
+            m.reset(&Conditions::CLEAR).unwrap();
+            assert_eq!(m.state(), FaultState::Normal);
+        }
+    }
+
+    #[test]
+    fn hold_class_violation_holds_all_in_swing_and_stance() {
+        for phases in [T1_SWING, ALL_STANCE] {
+            let mut m = FaultMachine::new();
+            m.on_event(viol(Rule::Continuity, ViolationSite::Axis(4)), &phases, 1);
+            assert_eq!(m.reactions().drives, [D::Hold; AXES]);
+            assert_eq!(m.reactions().legs, [L::Hold; LEGS]);
+        }
+    }
+
+    #[test]
+    fn stop_class_violation_switches_off_only_an_unloaded_actuator() {
+        // Axis 4 is leg 2 (index 1): stance in T1_SWING.
+        let mut m = FaultMachine::new();
+        m.on_event(
+            viol(Rule::OverCurrent, ViolationSite::Axis(4)),
+            &T1_SWING,
+            1,
+        );
+        assert_eq!(
+            m.reactions().drives,
+            [D::Hold; AXES],
+            "loaded: keep holding"
+        );
+        // Axis 1 is leg 1 (index 0): swing.
+        let mut m = FaultMachine::new();
+        m.on_event(
+            viol(Rule::FollowingError, ViolationSite::Axis(1)),
+            &T1_SWING,
+            1,
+        );
+        let r = m.reactions();
+        assert_eq!(leg_drives(r, 0), [D::Hold, D::Disable, D::Hold]);
+        assert_eq!(r.legs, [L::Hold; LEGS]);
+    }
+
+    #[test]
+    fn limit_class_violation_changes_nothing() {
+        let mut m = FaultMachine::new();
+        assert!(!m.on_event(viol(Rule::Velocity, ViolationSite::Axis(0)), &T1_SWING, 1));
+        assert_eq!(m.state(), FaultState::Normal);
+        assert_eq!(*m.reactions(), Reactions::NORMAL);
+    }
+
+    #[test]
+    fn later_events_only_withdraw_more_and_keep_the_first_cause() {
+        let mut m = FaultMachine::new();
+        m.on_event(
+            FaultEvent::DriveFault {
+                axis: 9,
+                error_code: 1,
+            },
+            &T1_SWING,
+            10,
+        );
+        assert!(!m.on_event(FaultEvent::EStop, &T1_SWING, 11));
+        let r = m.reactions();
+        assert_eq!(r.drives[9], D::Disable);
+        assert!(
+            r.drives
+                .iter()
+                .enumerate()
+                .all(|(a, d)| a == 9 || *d == D::QuickStop)
+        );
+        assert_eq!(r.legs, [L::Hold; LEGS], "e-stop overrides place-down");
+        assert_eq!(m.state(), FaultState::EStop);
+        assert_eq!(
+            m.cause().unwrap().event,
+            FaultEvent::DriveFault {
+                axis: 9,
+                error_code: 1
+            }
+        );
+    }
+
+    #[test]
+    fn reset_is_refused_while_a_cause_remains() {
+        let mut m = FaultMachine::new();
+        m.on_event(
+            FaultEvent::DriveFault {
+                axis: 13,
+                error_code: 1,
+            },
+            &ALL_STANCE,
+            1,
+        );
+        m.on_event(FaultEvent::BusFault { bad_cycles: 11 }, &ALL_STANCE, 2);
+        let mut now = Conditions::CLEAR;
+        now.drive_fault[13] = true;
+        now.bus_ok = false;
+        assert_eq!(
+            m.reset(&now),
+            Err(ResetRefused::DriveStillFaulted { axis: 13 })
+        );
+        assert_eq!(
+            m.reset(&now).unwrap_err().to_string(),
+            "drive 13 (leg 5, actuator 2) still reports a fault"
+        );
+        now.drive_fault[13] = false;
+        assert_eq!(m.reset(&now), Err(ResetRefused::BusStillFailing));
+        assert_eq!(m.state(), FaultState::Fault, "refusal changes nothing");
+        now.bus_ok = true;
+        m.reset(&now).unwrap();
+        assert_eq!(m.state(), FaultState::Normal);
+        assert_eq!(*m.reactions(), Reactions::NORMAL);
+        assert!(m.cause().is_none());
+    }
+
+    #[test]
+    fn estop_reset_needs_the_input_released() {
+        let mut m = FaultMachine::new();
+        m.on_event(FaultEvent::EStop, &ALL_STANCE, 1);
+        let mut now = Conditions::CLEAR;
+        now.estop_released = false;
+        assert_eq!(m.reset(&now), Err(ResetRefused::EStopEngaged));
+        m.reset(&Conditions::CLEAR).unwrap();
+        m.reset(&Conditions::CLEAR).unwrap();
+    }
+
+    #[test]
+    fn overrun_reset_needs_timing_back_in_budget() {
+        let mut m = FaultMachine::new();
+        let mut o = OverrunMonitor::new(3, 100);
+        let mut ev = None;
+        for _ in 0..4 {
+            ev = ev.or(o.cycle(true));
+        }
+        let ev = ev.expect("4 overruns exceed a budget of 3");
+        m.on_event(ev, &ALL_STANCE, 1);
+        let now = Conditions {
+            timing_ok: o.within_budget(),
+            ..Conditions::CLEAR
+        };
+        assert_eq!(m.reset(&now), Err(ResetRefused::TimingStillBad));
+        for _ in 0..100 {
+            assert!(o.cycle(false).is_none());
+        }
+        assert!(o.within_budget());
+        m.reset(&Conditions::CLEAR).unwrap();
+    }
+
+    #[test]
+    fn bus_monitor_trips_once_after_the_budget() {
+        let mut b = BusMonitor::new(10);
+        for _ in 0..10 {
+            assert!(b.cycle(false).is_none());
+        }
+        assert_eq!(
+            b.cycle(false),
+            Some(FaultEvent::BusFault { bad_cycles: 11 })
+        );
+        assert!(b.cycle(false).is_none());
+        assert!(b.cycle(true).is_none());
+        assert_eq!(b.bad_cycles(), 0);
+    }
+
+    #[test]
+    fn overrun_monitor_ignores_isolated_overruns() {
+        let mut o = OverrunMonitor::new(3, 100);
+        // One overrun every 150 cycles for 10 000 cycles: the bucket leaks faster.
+        for k in 0..10_000 {
+            assert!(o.cycle(k % 150 == 0).is_none(), "cycle {k}");
+        }
+        // One every 50: net +1 per 100 cycles, so it trips once the bucket
+        // holds 4, i.e. at about 400 cycles.
+        let mut o = OverrunMonitor::new(3, 100);
+        let trip = (0..10_000)
+            .find(|k| o.cycle(k % 50 == 0).is_some())
+            .unwrap();
+        assert!((250..=450).contains(&trip), "{trip}");
+    }
+
+    #[test]
+    fn events_name_their_leg() {
+        let e = FaultEvent::DriveFault {
+            axis: 16,
+            error_code: 0,
+        }
+        .event();
+        assert_eq!((e.leg, e.kind, e.value), (6, "drive_fault", 16.0));
+        assert_eq!(FaultEvent::EStop.event().leg, 0);
     }
 }

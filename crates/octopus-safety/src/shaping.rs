@@ -47,12 +47,23 @@ impl AxisLimits {
     }
 
     /// One period: from the last sent target `p_m` moving at `v_m_s`, the
-    /// next target and its rate. `desired_m = None` means "come to rest".
+    /// next target, its rate, and whether it was shaped (differs from the
+    /// desired target). `desired_m = None` means "come to rest".
+    ///
+    /// `catching_up` (the previous step was shaped): the desired target is
+    /// approached with the braking bound too, so a shaped catch-up stops at
+    /// the target instead of overshooting it.
     ///
     /// The window is widened to include `p_m` when the axis starts outside it
     /// (e.g. at the home stop below the margin): the target then only moves
     /// back in, never further out.
-    pub fn step(&self, p_m: f64, v_m_s: f64, desired_m: Option<f64>) -> (f64, f64, bool) {
+    pub fn step(
+        &self,
+        p_m: f64,
+        v_m_s: f64,
+        desired_m: Option<f64>,
+        catching_up: bool,
+    ) -> (f64, f64, bool) {
         let dt = self.dt_s;
         let dv = self.max_accel_m_s2 * dt;
         let lo = self.lo_m.min(p_m);
@@ -61,12 +72,23 @@ impl AxisLimits {
             Some(d) => (d - p_m) / dt,
             None => 0.0,
         };
-        let up = (v_m_s + dv)
+        let mut up = (v_m_s + dv)
             .min(self.max_speed_m_s)
             .min(self.approach_speed_m_s(hi - p_m));
-        let down = (v_m_s - dv)
+        let mut down = (v_m_s - dv)
             .max(-self.max_speed_m_s)
             .max(-self.approach_speed_m_s(p_m - lo));
+        if let (Some(d), true) = (desired_m, catching_up) {
+            // Never below the fastest deceleration: if the target cannot be
+            // reached without overshoot, brake as hard as allowed.
+            if d > p_m {
+                up = up.min(self.approach_speed_m_s(d - p_m)).max(down.min(up));
+            } else {
+                down = down
+                    .max(-self.approach_speed_m_s(p_m - d))
+                    .min(up.max(down));
+            }
+        }
         // `down ≤ up` whenever the previous state came from this function:
         // slowing by dv keeps the braking room (see docs/safety.md). If a
         // caller hands in an inconsistent state, come to rest as fast as allowed.
@@ -77,12 +99,15 @@ impl AxisLimits {
         } else {
             (v_m_s + dv).min(0.0)
         };
-        let shaped = v_new != want;
-        let p_new = match desired_m {
-            Some(d) if !shaped => d,
-            _ => p_m + v_new * dt,
-        };
-        (p_new.clamp(lo, hi), v_new, shaped)
+        let p_next = p_m + v_new * dt;
+        match desired_m {
+            // Passed through, or arrived within rounding: send the target itself.
+            Some(d) if v_new == want || (d - p_next).abs() < 1e-12 => {
+                let p_new = d.clamp(lo, hi);
+                (p_new, (p_new - p_m) / dt, false)
+            }
+            _ => (p_next.clamp(lo, hi), v_new, desired_m.is_some()),
+        }
     }
 }
 
@@ -125,7 +150,7 @@ mod tests {
 
     #[test]
     fn a_reachable_target_is_passed_through_exactly() {
-        let (p, v, shaped) = lim().step(0.8, 0.0, Some(0.800005));
+        let (p, v, shaped) = lim().step(0.8, 0.0, Some(0.800005), false);
         assert_eq!(p, 0.800005);
         assert!((v - 0.005).abs() < 1e-9);
         assert!(!shaped);
@@ -136,7 +161,7 @@ mod tests {
         let l = lim();
         let (mut p, mut v) = (0.8, 0.0);
         for k in 1..=40 {
-            let (p2, v2, shaped) = l.step(p, v, Some(0.95));
+            let (p2, v2, shaped) = l.step(p, v, Some(0.95), false);
             assert!(shaped);
             let expect_v = (k as f64 * 0.01).min(0.2);
             assert!((v2 - expect_v).abs() < 1e-9, "cycle {k}: {v2}");
@@ -145,11 +170,26 @@ mod tests {
     }
 
     #[test]
+    fn a_shaped_catch_up_stops_at_the_target_without_overshoot() {
+        let l = lim();
+        let (mut p, mut v, mut shaped) = (0.8, 0.0, false);
+        for _ in 0..300 {
+            let r = l.step(p, v, Some(0.81), shaped);
+            assert!(r.0 <= 0.81, "overshoot: {}", r.0);
+            assert!((r.1 - v).abs() <= 0.01 + 1e-12);
+            (p, v, shaped) = r;
+        }
+        assert_eq!(p, 0.81);
+        assert_eq!(v, 0.0);
+        assert!(!shaped);
+    }
+
+    #[test]
     fn running_at_the_stroke_end_stops_inside_it() {
         let l = lim();
         let (mut p, mut v) = (0.9, 0.2);
         for _ in 0..2000 {
-            let (p2, v2, _) = l.step(p, v, Some(5.0));
+            let (p2, v2, _) = l.step(p, v, Some(5.0), true);
             assert!(p2 <= l.hi_m);
             assert!((v2 - v).abs() <= 0.01 + 1e-12);
             (p, v) = (p2, v2);
@@ -161,9 +201,9 @@ mod tests {
     #[test]
     fn starting_below_the_margin_only_moves_in() {
         let l = lim();
-        let (p, v, _) = l.step(0.699, 0.0, Some(0.6));
+        let (p, v, _) = l.step(0.699, 0.0, Some(0.6), false);
         assert_eq!((p, v), (0.699, 0.0));
-        let (p, _, _) = l.step(0.699, 0.0, Some(0.75));
+        let (p, _, _) = l.step(0.699, 0.0, Some(0.75), false);
         assert!(p > 0.699 && p - 0.699 <= 0.01 * 0.001 + 1e-15);
     }
 }

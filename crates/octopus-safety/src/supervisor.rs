@@ -112,6 +112,8 @@ pub struct Supervisor {
     /// Per site, the rules active last cycle (bit = `Rule as u16`).
     active: [u16; SITES],
     latched: Option<Violation>,
+    /// Per axis: the last step was shaped (the target lags the desired one).
+    lagging: [bool; AXES],
     out: SupervisedTargets,
 }
 
@@ -153,6 +155,7 @@ impl Supervisor {
             force: [0; LEGS],
             active: [0; SITES],
             latched: None,
+            lagging: [false; AXES],
             out: SupervisedTargets {
                 targets_m: [0.0; AXES],
                 rates_m_s: [0.0; AXES],
@@ -202,6 +205,7 @@ impl Supervisor {
             }
             self.out.rates_m_s[ax] = 0.0;
         }
+        self.lagging = [false; AXES];
         self.following = [0; AXES];
         self.current = [0; AXES];
         self.force = [0; LEGS];
@@ -372,8 +376,9 @@ impl Supervisor {
             } else {
                 Some(d)
             };
-            let (p2, _, shaped) = self.limits[ax].step(p, v, goal);
-            limited |= shaped && !hold;
+            let (p2, _, shaped) = self.limits[ax].step(p, v, goal, self.lagging[ax]);
+            self.lagging[ax] = shaped;
+            limited |= shaped;
             self.out.rates_m_s[ax] = (p2 - p) / self.limits[ax].dt_s;
             self.out.targets_m[ax] = p2;
         }
@@ -385,5 +390,254 @@ impl Supervisor {
             None => Verdict::Pass,
         };
         &self.out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use octopus_bus::cia402::StatusWord;
+
+    /// Standing lengths of the left front leg, repeated (well inside the strokes).
+    const STAND: [f64; 3] = [0.829115, 0.824391, 0.864024];
+
+    struct Rig {
+        sup: Supervisor,
+        desired: [f64; AXES],
+        fb: BusFeedback,
+        force: [Vec3; LEGS],
+        ik: [bool; LEGS],
+    }
+
+    impl Rig {
+        fn new() -> Rig {
+            let robot = RobotDescription::octopus3();
+            let start: [f64; AXES] = std::array::from_fn(|a| STAND[a % 3]);
+            let mut fb = BusFeedback::default();
+            for (a, f) in fb.axes.iter_mut().enumerate() {
+                f.position_m = start[a];
+                f.status_word = StatusWord(StatusWord::encode(Cia402State::OperationEnabled));
+            }
+            Rig {
+                sup: Supervisor::new(&robot, SafetyConfig::for_robot(&robot), 0.001, &start)
+                    .unwrap(),
+                desired: start,
+                fb,
+                force: [Vec3::new(0.0, 500.0, 0.0); LEGS],
+                ik: [false; LEGS],
+            }
+        }
+
+        fn run(&mut self) -> SupervisedTargets {
+            *self.sup.check(&SupervisorInput {
+                desired_m: &self.desired,
+                feedback: &self.fb,
+                foot_force_n: &self.force,
+                ik_failed: self.ik,
+            })
+        }
+    }
+
+    #[test]
+    fn a_smooth_motion_passes_unchanged() {
+        let mut r = Rig::new();
+        // 0.1 m/s on axis 4 starting from rest: 1e-4 m per cycle, Δv = 0.1 m/s
+        // in the first cycle would be 100 m/s², so ramp: v_k = k·0.005 m/s.
+        let mut v = 0.0;
+        for k in 1..=20 {
+            v = (k as f64 * 0.005).min(0.1);
+            r.desired[4] += v * 0.001;
+            let out = r.run();
+            assert_eq!(out.verdict, Verdict::Pass, "cycle {k}");
+            assert_eq!(out.targets_m[4], r.desired[4]);
+            assert!(out.violations().is_empty());
+        }
+        assert!((r.sup.last().rates_m_s[4] - v).abs() < 1e-9);
+    }
+
+    #[test]
+    fn an_overspeed_is_shaped_and_reported_once() {
+        let mut r = Rig::new();
+        r.desired[0] += 0.002; // 2 m/s wanted; not a jump (< 5 mm)
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Limited);
+        let rules: Vec<Rule> = out.violations().iter().map(|v| v.rule).collect();
+        assert_eq!(rules, [Rule::Velocity, Rule::Acceleration]);
+        // The first cycle may only reach a·dt: 13.8 m/s² · 1 ms → 13.8 mm/s.
+        let a = r.sup.config().max_accel_m_s2;
+        assert!((out.rates_m_s[0] - a * 0.001).abs() < 1e-9);
+        let out = r.run();
+        assert!(
+            out.violations().is_empty(),
+            "still shaping, not reported again"
+        );
+        assert_eq!(out.verdict, Verdict::Limited);
+    }
+
+    #[test]
+    fn a_jump_holds_and_latches() {
+        let mut r = Rig::new();
+        r.desired[7] += 0.01;
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Hold);
+        let v = out.latched.unwrap();
+        assert_eq!(v.rule, Rule::Continuity);
+        assert_eq!(v.site, ViolationSite::Axis(7));
+        assert!((v.value - 0.01).abs() < 1e-12 && v.limit == 0.005);
+        assert_eq!(out.targets_m[7], STAND[1], "nothing moved");
+        // Even a good desired target stays held until released.
+        r.desired[7] = STAND[1] + 1e-5;
+        assert_eq!(r.run().targets_m[7], STAND[1]);
+        r.sup.release();
+        assert_eq!(r.run().targets_m[7], STAND[1] + 1e-5);
+    }
+
+    #[test]
+    fn a_hold_decelerates_within_the_limit() {
+        let mut r = Rig::new();
+        for _ in 0..100 {
+            r.desired[0] += 0.0001;
+            // An ideal drive: the measured length is the last target.
+            r.fb.axes[0].position_m = r.run().targets_m[0];
+        }
+        let v0 = r.sup.last().rates_m_s[0];
+        assert!((v0 - 0.1).abs() < 1e-6, "at speed: {v0}");
+        r.desired[0] = f64::NAN;
+        let a = r.sup.config().max_accel_m_s2;
+        let mut prev = v0;
+        let mut n = 0;
+        loop {
+            let out = r.run();
+            assert_eq!(out.verdict, Verdict::Hold);
+            let v = out.rates_m_s[0];
+            assert!(prev - v <= a * 0.001 + 1e-9 && v <= prev);
+            n += 1;
+            if v == 0.0 {
+                break;
+            }
+            prev = v;
+        }
+        // 0.1 m/s at 13.8 m/s² ≈ 7.2 ms.
+        assert_eq!(n, (0.1 / (a * 0.001)).ceil() as usize);
+        assert_eq!(r.sup.latched().unwrap().rule, Rule::NonFiniteTarget);
+    }
+
+    #[test]
+    fn outside_the_stroke_holds_inside_the_margin_limits() {
+        let mut r = Rig::new();
+        // Walk axis 0 slowly to 0.3 mm above its minimum (0.676 + 0.0003).
+        r.sup.track(&std::array::from_fn(|a| {
+            if a == 0 { 0.6768 } else { STAND[a % 3] }
+        }));
+        r.desired[0] = 0.6763;
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Limited, "in the margin: shaped");
+        assert!(out.targets_m[0] >= 0.677 - 1e-12 || out.targets_m[0] >= 0.6768);
+        r.desired[0] = 0.6755;
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Hold);
+        let v = out.latched.unwrap();
+        assert_eq!((v.rule, v.limit), (Rule::Stroke, 0.676));
+    }
+
+    #[test]
+    fn following_error_needs_n_cycles_and_stops() {
+        let mut r = Rig::new();
+        let n = r.sup.config().following_error_cycles;
+        r.fb.axes[10].position_m += 0.006;
+        for k in 1..n {
+            assert_eq!(r.run().verdict, Verdict::Pass, "cycle {k}");
+        }
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Stop);
+        let v = out.latched.unwrap();
+        assert_eq!(
+            (v.rule, v.site),
+            (Rule::FollowingError, ViolationSite::Axis(10))
+        );
+        assert!((v.value - 0.006).abs() < 1e-9);
+    }
+
+    #[test]
+    fn following_error_of_a_disabled_drive_does_not_count() {
+        let mut r = Rig::new();
+        r.fb.axes[10].position_m += 0.05;
+        r.fb.axes[10].status_word = StatusWord(StatusWord::encode(Cia402State::SwitchOnDisabled));
+        for _ in 0..200 {
+            assert_eq!(r.run().verdict, Verdict::Pass);
+        }
+    }
+
+    #[test]
+    fn a_current_spike_shorter_than_the_window_is_tolerated() {
+        let mut r = Rig::new();
+        let n = r.sup.config().current_cycles;
+        let lim = r.sup.config().current_limit_a;
+        r.fb.axes[3].current_a = -(lim + 0.5);
+        for _ in 0..n - 1 {
+            assert_eq!(r.run().verdict, Verdict::Pass);
+        }
+        r.fb.axes[3].current_a = 1.0;
+        assert_eq!(r.run().verdict, Verdict::Pass, "counter restarts");
+        r.fb.axes[3].current_a = -(lim + 0.5);
+        for _ in 0..n - 1 {
+            assert_eq!(r.run().verdict, Verdict::Pass);
+        }
+        let out = r.run();
+        let v = out.latched.unwrap();
+        assert_eq!(
+            (v.rule, v.site, v.value),
+            (Rule::OverCurrent, ViolationSite::Axis(3), -(lim + 0.5))
+        );
+        assert_eq!(out.verdict, Verdict::Stop);
+    }
+
+    #[test]
+    fn foot_force_and_ik_failure_hold_per_leg() {
+        let mut r = Rig::new();
+        let n = r.sup.config().foot_force_cycles;
+        r.force[2] = Vec3::new(0.0, 6000.0, 0.0);
+        for _ in 0..n - 1 {
+            assert_eq!(r.run().verdict, Verdict::Pass);
+        }
+        let v = r.run().latched.unwrap();
+        assert_eq!((v.rule, v.site), (Rule::FootForce, ViolationSite::Leg(2)));
+        let mut r = Rig::new();
+        r.ik[5] = true;
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Hold);
+        assert_eq!(out.latched.unwrap().site, ViolationSite::Leg(5));
+        assert_eq!(out.latched.unwrap().event().leg, 6);
+    }
+
+    #[test]
+    fn non_finite_feedback_or_force_latch_immediately() {
+        let mut r = Rig::new();
+        r.fb.axes[17].velocity_m_s = f64::NEG_INFINITY;
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Stop);
+        assert_eq!(out.latched.unwrap().rule, Rule::NonFiniteFeedback);
+        let mut r = Rig::new();
+        r.force[0].z = f64::NAN;
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Hold);
+        assert_eq!(out.latched.unwrap().rule, Rule::NonFiniteForce);
+    }
+
+    #[test]
+    fn more_violations_than_fit_are_counted() {
+        let mut r = Rig::new();
+        r.desired = [f64::NAN; AXES];
+        let out = r.run();
+        assert_eq!(out.violations().len(), MAX_VIOLATIONS);
+        assert_eq!(out.violations_lost as usize, AXES - MAX_VIOLATIONS);
+    }
+
+    #[test]
+    fn bad_period_is_refused() {
+        let robot = RobotDescription::octopus3();
+        let e = Supervisor::new(&robot, SafetyConfig::for_robot(&robot), 0.0, &[0.8; AXES])
+            .unwrap_err();
+        assert_eq!(e, SupervisorError::Period { dt_s: 0.0 });
     }
 }
