@@ -164,6 +164,12 @@ impl Reactions {
         gait: GaitReaction::Continue,
     };
 
+    /// Axes whose targets must be held (every reaction but `Run`): feed
+    /// this to [`crate::Supervisor::hold_axes`].
+    pub fn held_axes(&self) -> [bool; AXES] {
+        self.drives.map(|d| d != DriveReaction::Run)
+    }
+
     fn merge(&mut self, o: &Reactions) {
         for (a, b) in self.drives.iter_mut().zip(o.drives) {
             *a = (*a).max(b);

@@ -41,7 +41,8 @@ pub enum Verdict {
     Pass,
     /// Some targets were shaped to the speed/acceleration/margin limits.
     Limited,
-    /// Latched hold (cause in the command path): every axis comes to rest.
+    /// Latched hold (cause in the command path): every axis comes to rest;
+    /// or some axes held by [`Supervisor::hold_axes`] (`latched` is `None` then).
     Hold,
     /// Latched stop (cause in the mechanism/feedback): every axis comes to rest.
     Stop,
@@ -114,6 +115,8 @@ pub struct Supervisor {
     latched: Option<Violation>,
     /// Per axis: the last step was shaped (the target lags the desired one).
     lagging: [bool; AXES],
+    /// Per axis: held by request of the fault machine (see [`Supervisor::hold_axes`]).
+    axis_hold: [bool; AXES],
     out: SupervisedTargets,
 }
 
@@ -156,6 +159,7 @@ impl Supervisor {
             active: [0; SITES],
             latched: None,
             lagging: [false; AXES],
+            axis_hold: [false; AXES],
             out: SupervisedTargets {
                 targets_m: [0.0; AXES],
                 rates_m_s: [0.0; AXES],
@@ -211,22 +215,36 @@ impl Supervisor {
         self.force = [0; LEGS];
     }
 
-    /// Clears a latched hold/stop (after the fault machine accepted a reset).
-    /// Motion resumes from the held targets: the gait must start from them.
+    /// Clears a latched hold/stop and every axis hold (after the fault
+    /// machine accepted a reset). Motion resumes from the held targets: the
+    /// gait must start from them.
     pub fn release(&mut self) {
         self.latched = None;
+        self.axis_hold = [false; AXES];
         self.active = [0; SITES];
         self.following = [0; AXES];
         self.current = [0; AXES];
         self.force = [0; LEGS];
     }
 
-    /// Latches a hold from outside (a fault-machine reaction): the targets
-    /// come to rest as after a violation.
-    pub fn hold(&mut self, cause: Violation) {
-        if self.latched.is_none() {
-            self.latched = Some(cause);
+    /// Holds the axes set in `mask` from the next cycle on, until
+    /// [`Supervisor::release`]: they come to rest (rate-limited) and stay,
+    /// whatever their desired targets; the other axes go on. Feed it
+    /// [`crate::Reactions::held_axes`] after every fault event.
+    pub fn hold_axes(&mut self, mask: &[bool; AXES]) {
+        for (h, m) in self.axis_hold.iter_mut().zip(mask) {
+            *h |= *m;
         }
+    }
+
+    /// Holds every axis (a fault-machine `Halt`), as [`Supervisor::hold_axes`].
+    pub fn hold_all(&mut self) {
+        self.axis_hold = [true; AXES];
+    }
+
+    /// Which axes are held by [`Supervisor::hold_axes`].
+    pub fn held_axes(&self) -> &[bool; AXES] {
+        &self.axis_hold
     }
 
     fn report(
@@ -371,7 +389,7 @@ impl Supervisor {
             let d = input.desired_m[ax];
             let p = self.out.targets_m[ax];
             let v = self.out.rates_m_s[ax];
-            let goal = if hold || !d.is_finite() {
+            let goal = if hold || self.axis_hold[ax] || !d.is_finite() {
                 None
             } else {
                 Some(d)
@@ -386,6 +404,7 @@ impl Supervisor {
         self.out.verdict = match self.latched {
             Some(v) if v.rule.reaction() == Reaction::Stop => Verdict::Stop,
             Some(_) => Verdict::Hold,
+            None if self.axis_hold.iter().any(|h| *h) => Verdict::Hold,
             None if limited => Verdict::Limited,
             None => Verdict::Pass,
         };
@@ -631,6 +650,41 @@ mod tests {
         let out = r.run();
         assert_eq!(out.violations().len(), MAX_VIOLATIONS);
         assert_eq!(out.violations_lost as usize, AXES - MAX_VIOLATIONS);
+    }
+
+    #[test]
+    fn held_axes_come_to_rest_while_the_others_go_on() {
+        let mut r = Rig::new();
+        let mut mask = [false; AXES];
+        mask[3..6].copy_from_slice(&[true; 3]);
+        r.sup.hold_axes(&mask);
+        for _ in 0..10 {
+            for d in r.desired.iter_mut() {
+                *d += 1e-6;
+            }
+            let out = r.run();
+            assert_eq!(out.verdict, Verdict::Hold);
+            assert!(out.latched.is_none());
+        }
+        let out = *r.sup.last();
+        for a in 0..AXES {
+            let expect = if (3..6).contains(&a) {
+                STAND[a % 3]
+            } else {
+                STAND[a % 3] + 1e-5
+            };
+            assert!(
+                (out.targets_m[a] - expect).abs() < 1e-12,
+                "axis {a}: {} vs {expect}",
+                out.targets_m[a]
+            );
+        }
+        r.sup.release();
+        // 10 µm behind: 0.01 m/s in one cycle is within the limits, so the
+        // released axes rejoin the desired targets at once.
+        let out = r.run();
+        assert_eq!(out.verdict, Verdict::Pass);
+        assert_eq!(out.targets_m, r.desired);
     }
 
     #[test]

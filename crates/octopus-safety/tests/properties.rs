@@ -63,6 +63,8 @@ struct Cycle {
     ik_failed: u8,
     /// Release a latched hold before this cycle (an accepted reset).
     release: bool,
+    /// Axes the fault machine holds from this cycle on (bit per axis).
+    hold_mask: u32,
 }
 
 fn cycle() -> impl Strategy<Value = Cycle> {
@@ -73,15 +75,17 @@ fn cycle() -> impl Strategy<Value = Cycle> {
         prop::array::uniform6(value()),
         prop_oneof![9 => Just(0u8), 1 => any::<u8>()],
         prop::bool::weighted(0.2),
+        prop_oneof![19 => Just(0u32), 1 => any::<u32>()],
     )
         .prop_map(
-            |(desired, feedback, current_a, force, ik_failed, release)| Cycle {
+            |(desired, feedback, current_a, force, ik_failed, release, hold_mask)| Cycle {
                 desired,
                 feedback,
                 current_a,
                 force,
                 ik_failed,
                 release,
+                hold_mask,
             },
         )
 }
@@ -113,6 +117,9 @@ fn check_sequence(
     for (k, c) in cycles.iter().enumerate() {
         if c.release {
             sup.release();
+        }
+        if c.hold_mask != 0 {
+            sup.hold_axes(&std::array::from_fn(|a| c.hold_mask & (1 << a) != 0));
         }
         for a in 0..AXES {
             desired[a] = match c.desired[a] {
@@ -214,6 +221,7 @@ proptest! {
                 force: [Gen::Delta(0.0); LEGS],
                 ik_failed: 0,
                 release: true,
+                hold_mask: 0,
             })
             .collect();
         // Jump guard open: the targets run into the stroke ends at full speed.
