@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 secs="${1:-60}"
-targets=(protocol robot_description scenario safety_config)
+targets=(protocol robot_description scenario safety_config supervisor)
 if rustup toolchain list 2>/dev/null | grep -q '^nightly'; then
   run=(cargo +nightly fuzz)
 else
