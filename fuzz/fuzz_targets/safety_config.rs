@@ -10,9 +10,11 @@ static ROBOT: OnceLock<octopus_robot::RobotDescription> = OnceLock::new();
 fuzz_target!(|data: &[u8]| {
     let robot = ROBOT.get_or_init(octopus_robot::RobotDescription::octopus3);
     if let Ok(text) = std::str::from_utf8(data)
-        && let Ok(c) = octopus_safety::SafetyConfig::from_toml_str(text, robot, Path::new("fuzz.toml"))
+        && let Ok(c) =
+            octopus_safety::SafetyConfig::from_toml_str(text, robot, Path::new("fuzz.toml"))
     {
-        c.validate(robot, Path::new("fuzz.toml")).expect("accepted config validates");
+        c.validate(robot, Path::new("fuzz.toml"))
+            .expect("accepted config validates");
         assert!(c.max_speed_m_s <= robot.drive.max_speed_m_s);
     }
 });

@@ -12,25 +12,33 @@ use octopus_safety::{AXES, LEGS, SafetyConfig, Supervisor, SupervisorInput};
 
 const DT: f64 = 0.001;
 
+static ROBOT: std::sync::OnceLock<RobotDescription> = std::sync::OnceLock::new();
+
 fn value(prev: f64, mode: u8, raw: i16, lo: f64, hi: f64) -> f64 {
     match mode % 5 {
         0 => prev + raw as f64 / 32768.0 * 0.006,
         1 => lo - 0.1 + (raw as u16 as f64 / 65535.0) * (hi - lo + 0.2),
         2 => [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][(raw as u16 % 3) as usize],
-        3 => if raw >= 0 { hi + 0.001 } else { lo - 0.001 },
+        3 => {
+            if raw >= 0 {
+                hi + 0.001
+            } else {
+                lo - 0.001
+            }
+        }
         _ => prev,
     }
 }
 
 fuzz_target!(|data: &[u8]| {
-    let robot = RobotDescription::octopus3();
+    let robot = ROBOT.get_or_init(RobotDescription::octopus3);
     let jump_open = data.first().is_some_and(|b| b & 1 == 1);
     let cfg = SafetyConfig {
         max_jump_m: if jump_open { 10.0 } else { 0.005 },
-        ..SafetyConfig::for_robot(&robot)
+        ..SafetyConfig::for_robot(robot)
     };
     let start = [0.88; AXES];
-    let mut sup = Supervisor::new(&robot, cfg, DT, &start).unwrap();
+    let mut sup = Supervisor::new(robot, cfg, DT, &start).unwrap();
     let lims: [_; AXES] = std::array::from_fn(|a| *sup.axis_limits(a));
     let mut desired = start;
     let mut fb = BusFeedback::default();
@@ -74,9 +82,15 @@ fuzz_target!(|data: &[u8]| {
             let l = &lims[a];
             assert!(p.is_finite() && p >= l.lo_m && p <= l.hi_m, "axis {a}: {p}");
             let v = (p - prev_p[a]) / DT;
-            assert!(v.abs() <= l.max_speed_m_s * (1.0 + 1e-9), "axis {a}: rate {v}");
+            assert!(
+                v.abs() <= l.max_speed_m_s * (1.0 + 1e-9),
+                "axis {a}: rate {v}"
+            );
             let acc = (v - prev_v[a]) / DT;
-            assert!(acc.abs() <= l.max_accel_m_s2 * (1.0 + 1e-6), "axis {a}: accel {acc}");
+            assert!(
+                acc.abs() <= l.max_accel_m_s2 * (1.0 + 1e-6),
+                "axis {a}: accel {acc}"
+            );
             prev_p[a] = p;
             prev_v[a] = v;
         }
