@@ -57,6 +57,20 @@ impl FaultEvent {
         }
     }
 
+    /// Numeric code for `CycleRecord::fault`, compatible with the daemon's
+    /// existing ones: 1 e-stop, 10 drive fault, 20 bus fault, 21 overruns,
+    /// 40 link lost, 100 + rule index for a supervisor violation.
+    pub fn code(&self) -> u16 {
+        match self {
+            FaultEvent::EStop => 1,
+            FaultEvent::DriveFault { .. } => 10,
+            FaultEvent::BusFault { .. } => 20,
+            FaultEvent::Overruns { .. } => 21,
+            FaultEvent::LinkLost => 40,
+            FaultEvent::Violation(v) => 100 + v.rule as u16,
+        }
+    }
+
     /// Leg number 1–6 it concerns, or 0 for the whole robot (telemetry).
     pub fn leg_number(&self) -> u8 {
         match self {
@@ -848,5 +862,7 @@ mod tests {
         .event();
         assert_eq!((e.leg, e.kind, e.value), (6, "drive_fault", 16.0));
         assert_eq!(FaultEvent::EStop.event().leg, 0);
+        assert_eq!(FaultEvent::EStop.code(), 1);
+        assert_eq!(viol(Rule::Stroke, ViolationSite::Axis(0)).code(), 103);
     }
 }
