@@ -179,54 +179,87 @@ impl Gen {
     }
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+/// Runs a property on a thread with a large stack: the strategies' value
+/// trees (18-element arrays of unions, hundreds of cycles) overflow the
+/// default 2 MB test stack in unoptimised builds.
+fn run_property<S, F>(strategy: S, test: F)
+where
+    S: Strategy + Send + 'static,
+    S::Value: std::fmt::Debug,
+    F: Fn(S::Value) -> Result<(), TestCaseError> + Send + 'static,
+{
+    std::thread::Builder::new()
+        .stack_size(256 << 20)
+        .spawn(move || {
+            let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig {
+                cases: 64,
+                ..ProptestConfig::default()
+            });
+            if let Err(e) = runner.run(&strategy, test) {
+                panic!("{e}");
+            }
+        })
+        .unwrap()
+        .join()
+        .unwrap();
+}
 
-    #[test]
-    fn no_input_sequence_yields_a_target_outside_the_limits(
-        start in prop::array::uniform18(0.0..=1.0f64),
-        cycles in prop::collection::vec(cycle(), 1..400),
-    ) {
-        check_sequence(start, &cycles, 0.005)?;
-    }
-
-    /// The same with the jump guard opened wide, so that shaping (not the
-    /// latched hold) has to keep far-away targets within the limits.
-    #[test]
-    fn without_the_jump_guard_shaping_alone_keeps_the_limits(
-        start in prop::array::uniform18(0.0..=1.0f64),
-        cycles in prop::collection::vec(cycle(), 1..400),
-    ) {
-        check_sequence(start, &cycles, 10.0)?;
-    }
-
-    /// Desired targets that sit on the stroke ends for runs of cycles: the
-    /// axes accelerate to full speed towards them and the braking guarantee
-    /// must stop every axis inside the margin window.
-    #[test]
-    fn chasing_the_stroke_ends_never_leaves_the_window(
-        start in prop::array::uniform18(0.0..=1.0f64),
-        runs in prop::collection::vec(
-            (prop::array::uniform18(prop_oneof![Just(Gen::StrokeMax), Just(Gen::StrokeMin)]), 1..400usize),
-            1..12,
+#[test]
+fn no_input_sequence_yields_a_target_outside_the_limits() {
+    run_property(
+        (
+            prop::array::uniform18(0.0..=1.0f64),
+            prop::collection::vec(cycle(), 1..400),
         ),
-    ) {
-        let cycles: Vec<Cycle> = runs
-            .into_iter()
-            .flat_map(|(desired, n)| std::iter::repeat_n(desired, n))
-            .map(|desired| Cycle {
-                desired,
-                feedback: [Gen::Delta(0.0); AXES],
-                current_a: 0.0,
-                force: [Gen::Delta(0.0); LEGS],
-                ik_failed: 0,
-                release: true,
-                hold_mask: 0,
-            })
-            .collect();
-        // Jump guard open: the targets run into the stroke ends at full speed.
-        check_sequence(start, &cycles, 10.0)?;
-    }
+        |(start, cycles)| check_sequence(start, &cycles, 0.005),
+    );
+}
+
+/// The same with the jump guard opened wide, so that shaping (not the
+/// latched hold) has to keep far-away targets within the limits.
+#[test]
+fn without_the_jump_guard_shaping_alone_keeps_the_limits() {
+    run_property(
+        (
+            prop::array::uniform18(0.0..=1.0f64),
+            prop::collection::vec(cycle(), 1..400),
+        ),
+        |(start, cycles)| check_sequence(start, &cycles, 10.0),
+    );
+}
+
+/// Desired targets that sit on the stroke ends for runs of cycles: the
+/// axes accelerate to full speed towards them and the braking guarantee
+/// must stop every axis inside the margin window.
+#[test]
+fn chasing_the_stroke_ends_never_leaves_the_window() {
+    let runs = prop::collection::vec(
+        (
+            prop::array::uniform18(prop_oneof![Just(Gen::StrokeMax), Just(Gen::StrokeMin)]),
+            1..400usize,
+        ),
+        1..12,
+    );
+    run_property(
+        (prop::array::uniform18(0.0..=1.0f64), runs),
+        |(start, runs)| {
+            let cycles: Vec<Cycle> = runs
+                .into_iter()
+                .flat_map(|(desired, n)| std::iter::repeat_n(desired, n))
+                .map(|desired| Cycle {
+                    desired,
+                    feedback: [Gen::Delta(0.0); AXES],
+                    current_a: 0.0,
+                    force: [Gen::Delta(0.0); LEGS],
+                    ik_failed: 0,
+                    release: true,
+                    hold_mask: 0,
+                })
+                .collect();
+            // Jump guard open: the targets run into the stroke ends at full speed.
+            check_sequence(start, &cycles, 10.0)
+        },
+    );
 }
 
 /// Starting at the home stop (below the margin): targets only move into the
