@@ -114,8 +114,9 @@ fn gait_state_name(s: GaitState) -> &'static str {
 /// The per-cycle brain of the daemon.
 pub struct Controller {
     body: BodyKinematics,
+    /// The safety supervisor between the gait's targets and the drives.
+    supervisor: octopus_safety::Supervisor,
     strokes: [(f64, f64); AXIS_COUNT],
-    max_step_m: f64,
     dt_s: f64,
     estimation: ContactEstimation,
     est_input: EstimatorInput,
@@ -155,6 +156,9 @@ pub enum ControllerError {
     /// The gait configuration is invalid.
     #[error("gait: {0}")]
     Gait(#[from] GaitError),
+    /// The safety configuration is invalid.
+    #[error("safety: {0}")]
+    Safety(#[from] octopus_safety::SupervisorError),
 }
 
 impl Controller {
@@ -165,16 +169,36 @@ impl Controller {
         gait: GaitConfig,
         dt_s: f64,
     ) -> Result<Self, ControllerError> {
+        Self::with_safety(
+            robot,
+            estimation,
+            gait,
+            octopus_safety::SafetyConfig::for_robot(robot),
+            dt_s,
+        )
+    }
+
+    /// Like [`Controller::new`] with an explicit safety configuration.
+    pub fn with_safety(
+        robot: &RobotDescription,
+        estimation: &EstimationConfig,
+        gait: GaitConfig,
+        safety: octopus_safety::SafetyConfig,
+        dt_s: f64,
+    ) -> Result<Self, ControllerError> {
         let mut strokes = [(0.0, 0.0); AXIS_COUNT];
         for (i, leg) in robot.legs.iter().enumerate() {
             for (a, s) in leg.geometry.strokes().iter().enumerate() {
                 strokes[i * 3 + a] = (s.min_m + STROKE_MARGIN_M, s.max_m - STROKE_MARGIN_M);
             }
         }
+        // Until the first feedback the supervisor tracks the stroke minima;
+        // it re-tracks the measured lengths every cycle the drives are off.
+        let start: [f64; AXIS_COUNT] = std::array::from_fn(|ax| strokes[ax].0);
         Ok(Controller {
+            supervisor: octopus_safety::Supervisor::new(robot, safety, dt_s, &start)?,
             body: robot.body_kinematics(),
             strokes,
-            max_step_m: robot.drive.max_speed_m_s * dt_s,
             dt_s,
             estimation: ContactEstimation::new(robot, estimation)?,
             est_input: EstimatorInput::default(),
@@ -327,6 +351,7 @@ impl Controller {
             ControlCommand::ResetFault => match self.mode {
                 Mode::Fault | Mode::EStop => {
                     self.fault = None;
+                    self.supervisor.release();
                     self.enablers = [Enabler::new(); AXIS_COUNT];
                     self.mode = Mode::Enabling { since: self.cycle };
                     Ok(())
@@ -479,6 +504,7 @@ impl Controller {
         let mut control = ControlWord::DISABLE_VOLTAGE;
         let mut per_axis_cw: Option<[ControlWord; AXIS_COUNT]> = None;
         let mut desired = self.targets_m;
+        let mut ik_failed = [false; LEG_COUNT];
         match self.mode {
             Mode::Disabled => {
                 // Follow the measured lengths so enabling starts without a jump.
@@ -594,29 +620,16 @@ impl Controller {
                             self.motion = None;
                         }
                     }
-                    match self.body.inverse(&self.feet_target_m) {
-                        Ok(sols) => {
-                            for (i, s) in sols.iter().enumerate() {
+                    for leg in 0..LEG_COUNT {
+                        let p_leg = self.body.mounting(leg).to_leg(&self.feet_target_m[leg]);
+                        match self.body.leg(leg).inverse(&p_leg) {
+                            Ok(sol) => {
                                 for a in 0..3 {
-                                    desired[i * 3 + a] = s.lengths_m[a];
+                                    desired[leg * 3 + a] = sol.lengths_m[a];
                                 }
                             }
-                        }
-                        Err(e) => {
-                            let leg = match e {
-                                octopus_kinematics::BodyKinematicsError::Inverse {
-                                    leg, ..
-                                } => leg as u8 - 1,
-                                _ => 0,
-                            };
-                            self.raise(
-                                Fault {
-                                    code: 31,
-                                    cause: "inverse_kinematics_failed",
-                                    location: Some(leg),
-                                },
-                                rec,
-                            );
+                            // The supervisor holds the robot and names the leg.
+                            Err(_) => ik_failed[leg] = true,
                         }
                     }
                 }
@@ -660,20 +673,53 @@ impl Controller {
                 }
             }
         }
-        // 5. Limits: never outside the stroke margin, never faster than the drive.
+        // 5. The safety supervisor: with the drives powered every target goes
+        // through it (stroke window, speed and acceleration shaping, jumps,
+        // following error, current, foot force, IK failure); a hold or stop
+        // rule latches, holds every axis and faults the controller.
+        if matches!(self.mode, Mode::Enabled | Mode::Fault) {
+            let forces: [Vec3; LEG_COUNT] = rec.foot_force_n.map(Vec3::from);
+            let sup = self.supervisor.check(&octopus_safety::SupervisorInput {
+                desired_m: &desired,
+                feedback,
+                foot_force_n: &forces,
+                ik_failed,
+            });
+            for v in sup.violations() {
+                rec.push_event(v.event());
+            }
+            let latched = sup.latched;
+            desired = sup.targets_m;
+            if let Some(v) = latched
+                && self.mode == Mode::Enabled
+            {
+                let location = match v.site {
+                    octopus_safety::ViolationSite::Axis(a) => a,
+                    octopus_safety::ViolationSite::Leg(l) => l,
+                };
+                self.raise(
+                    Fault {
+                        code: 100 + v.rule as u16,
+                        cause: v.rule.name(),
+                        location: Some(location),
+                    },
+                    rec,
+                );
+            }
+        } else {
+            self.supervisor.track(&measured(feedback));
+        }
+        // Defence in depth: whatever happened above, the stroke margin holds.
         for ax in 0..AXIS_COUNT {
             let (lo, hi) = self.strokes[ax];
             let mut t = desired[ax];
             if !t.is_finite() {
+                t = feedback.axes[ax].position_m;
+            }
+            if !t.is_finite() {
                 t = self.targets_m[ax];
             }
-            let prev = self.targets_m[ax];
-            let step = (t - prev).clamp(-self.max_step_m, self.max_step_m);
-            let mut limited = prev + step;
-            if !limited.is_finite() {
-                limited = feedback.axes[ax].position_m;
-            }
-            limited = limited.clamp(lo, hi);
+            let limited = t.clamp(lo, hi);
             self.targets_m[ax] = limited;
             out[ax] = DriveCommand {
                 target_position_m: limited,
