@@ -56,6 +56,11 @@ struct Walk {
     obstacle_events: usize,
 }
 
+/// Longest delay between a true contact and its detection that still counts
+/// as that contact's (filter delay ≤ 20 samples for the FIR, 12 for the
+/// Butterworth, plus the debounce) (cycles).
+const DETECTION_WINDOW_CYCLES: u64 = 25;
+
 fn walk(config: &EstimationConfig, cycles: usize) -> Walk {
     let mut rig = Rig::new(&Scenario::builtin("flat").unwrap(), config, &[]);
     let lowering = Cell::new([false; 6]);
@@ -88,7 +93,11 @@ fn walk(config: &EstimationConfig, cycles: usize) -> Walk {
             if e.kind != ContactEventKind::Touchdown {
                 continue;
             }
-            if !s.truth.feet[e.leg].in_contact {
+            // In the air means: no true contact within the detection window.
+            // A leg stopped on its event can hop off for a few ms; an event
+            // fired then is the (filter-delayed) detection of the contact it
+            // just had, not a force seen in the air.
+            if air_since[e.leg].is_some_and(|since| s.cycle > since + DETECTION_WINDOW_CYCLES) {
                 airborne.push((e.leg, e.cycle));
             }
             if let Some(l) = landings.iter_mut().rev().find(|l| l.leg == e.leg) {

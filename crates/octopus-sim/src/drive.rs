@@ -137,6 +137,9 @@ pub struct SimDrive {
     /// their mean, as a drive reports its current filtered over the period.
     current_sum_a: f64,
     current_samples: u32,
+    /// Sum of this cycle's sub-step velocities: the reported velocity is their
+    /// mean too, so current and velocity describe the same interval.
+    velocity_sum_m_s: f64,
     saturated: bool,
     stuck_at_m: Option<f64>,
     stuck_until_s: f64,
@@ -170,6 +173,7 @@ impl SimDrive {
             current_a: 0.0,
             current_sum_a: 0.0,
             current_samples: 0,
+            velocity_sum_m_s: 0.0,
             saturated: false,
             stuck_at_m: None,
             stuck_until_s: 0.0,
@@ -243,6 +247,7 @@ impl SimDrive {
         }
         self.current_sum_a = 0.0;
         self.current_samples = 0;
+        self.velocity_sum_m_s = 0.0;
         // The fault reaction (power stage off, brake per config) is reported
         // for one cycle, then the drive is in fault.
         if self.reaction_reported {
@@ -293,6 +298,7 @@ impl SimDrive {
         x_m: f64,
         v_m_s: f64,
     ) -> DriveOutput {
+        self.velocity_sum_m_s += v_m_s;
         let state = self.device.state();
         let powered = matches!(
             state,
@@ -410,6 +416,8 @@ impl SimDrive {
             position_m: measured,
             velocity_m_s: if self.stuck_at_m.is_some() {
                 0.0
+            } else if self.current_samples > 0 {
+                self.velocity_sum_m_s / self.current_samples as f64
             } else {
                 v_m_s
             },
