@@ -110,7 +110,10 @@ fn a_late_reply_ends_ethercrabs_task_but_not_ours() {
     };
     let late_us = config.pdu_timeout_us * 3 / 2;
     let mut outcomes = Vec::new();
-    for ethercrab_task in [true, false] {
+    // Ours first: ethercrab's bundled task leaves its thread behind when it
+    // dies, and that thread disturbed the next start-up on the machine
+    // (a start-up PDU timeout, about one run in two under load).
+    for ethercrab_task in [false, true] {
         let Some(veth) = Veth::create(if ethercrab_task { "e" } else { "o" }) else {
             return;
         };
@@ -140,6 +143,8 @@ fn a_late_reply_ends_ethercrabs_task_but_not_ours() {
         let res = run(&mut bus, START_M, 200, &mut fb);
         outcomes.push(res.iter().filter(|r| r.is_ok()).count());
     }
+    // outcomes[0]: ours, outcomes[1]: ethercrab's task.
+    outcomes.reverse();
     eprintln!(
         "cycles ok after the late reply: ethercrab task {}, own {}",
         outcomes[0], outcomes[1]
