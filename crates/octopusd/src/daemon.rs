@@ -249,6 +249,14 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
     if let Err(e) = &dma {
         eprintln!("octopusd: warning: cannot hold /dev/cpu_dma_latency at 0: {e}");
     }
+    let mut rt = opts.rt.clone();
+    if pacing == Pacing::AsFastAsPossible && rt.fifo_priority.is_some() {
+        // A loop that never sleeps must not run at SCHED_FIFO: it would starve
+        // every normal thread on its CPU (the log writer, the server, and the
+        // EtherCAT transport of a virtual bus on the same machine).
+        rt.fifo_priority = None;
+        eprintln!("octopusd: --fast: the loop runs at normal priority (it never sleeps)");
+    }
     let (ready_tx, ready_rx) = mpsc::channel();
     let loop_handle = spawn(
         LoopParts {
@@ -259,7 +267,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
             stats: stats.clone(),
             stop: stop.clone(),
             pacing,
-            rt: opts.rt.clone(),
+            rt,
             shutdown_budget_cycles: (opts.shutdown_timeout_s / dt) as u64,
         },
         ready_tx,
