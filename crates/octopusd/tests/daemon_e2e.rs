@@ -227,10 +227,13 @@ fn hostile_requests_get_errors_and_never_move_the_robot() {
             "the robot moved: {b0:?} -> {b1:?}"
         );
     }
-    assert!(
-        after["cycle"].as_u64() > before["cycle"].as_u64(),
-        "the loop kept running"
-    );
+    // The loop kept running: its cycle count moves on (polled, since the
+    // snapshot is published every 20 cycles and tests share the machine).
+    let t0 = Instant::now();
+    while status(&mut c)["cycle"].as_u64() <= before["cycle"].as_u64() {
+        assert!(t0.elapsed() < Duration::from_secs(10), "the loop stopped");
+        std::thread::sleep(Duration::from_millis(10));
+    }
     // The daemon still serves a legitimate client.
     let mut c2 = Client::connect(&d.socket).unwrap();
     ok(&mut c2, Request::Sit);
