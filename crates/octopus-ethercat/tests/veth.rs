@@ -119,12 +119,23 @@ fn a_late_reply_ends_ethercrabs_task_but_not_ours() {
         };
         let (segment, _faults) = segment(&desc);
         let server = SegmentServer::start(&veth.sub, segment).expect("serve segment");
-        let mut bus = if ethercrab_task {
+        let opened = if ethercrab_task {
             EthercatBus::open_with_ethercrab_task(config.clone(), &desc, &veth.main)
         } else {
             EthercatBus::open(config.clone(), &desc, &veth.main)
-        }
-        .expect("start-up over veth");
+        };
+        let mut bus = match opened {
+            Ok(bus) => bus,
+            // ethercrab's bundled task dies on the first late reply, and on a
+            // loaded machine that can already happen during start-up: the
+            // defect under test, so it counts as no cycle ridden through.
+            Err(e) if ethercrab_task => {
+                eprintln!("ethercrab task did not even start up: {e}");
+                outcomes.push(0);
+                continue;
+            }
+            Err(e) => panic!("start-up over veth: {e:?}"),
+        };
         let mut fb = BusFeedback::default();
         assert!(
             run(&mut bus, START_M, 10, &mut fb)
