@@ -640,7 +640,15 @@ impl Gait {
     }
 
     fn margin_of(&self, feet: &[Vec3; LEG_COUNT], supporting: impl Fn(usize) -> bool) -> f64 {
-        let com = self.ws.com_m(feet);
+        self.margin_with_com(feet, &self.ws.com_m(feet), supporting)
+    }
+
+    fn margin_with_com(
+        &self,
+        feet: &[Vec3; LEG_COUNT],
+        com: &Vec3,
+        supporting: impl Fn(usize) -> bool,
+    ) -> f64 {
         let mut pts = [[0.0; 2]; LEG_COUNT];
         let mut n = 0;
         for i in (0..LEG_COUNT).filter(|&i| supporting(i)) {
@@ -660,12 +668,13 @@ impl Gait {
                 Side::Right => right += 1,
             }
         }
+        let com = self.ws.com_m(&feet);
         SupportReport {
             legs: left + right,
             left,
             right,
-            margin_m: self.margin_of(&feet, stance),
-            com_m: self.ws.com_m(&feet),
+            margin_m: self.margin_with_com(&feet, &com, stance),
+            com_m: com,
         }
     }
 
