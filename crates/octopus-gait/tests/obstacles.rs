@@ -72,13 +72,19 @@ fn right_brick(z_front: f64, length_m: f64, height_m: f64) -> Brick {
 
 #[test]
 fn brick_10cm_in_front_of_the_right_front_leg_situation_b() {
+    for delay in [0, 20] {
+        brick_10cm(delay);
+    }
+}
+
+fn brick_10cm(delay: usize) {
     let b = right_brick(-0.85, 2.0, 0.1);
     let mut sim = Sim::new(
         Terrain {
             bricks: vec![b],
             ..Terrain::default()
         },
-        20,
+        delay,
     );
     sim.stand_up();
     let out = walk(&mut sim, 6);
@@ -99,6 +105,12 @@ fn brick_10cm_in_front_of_the_right_front_leg_situation_b() {
 
 #[test]
 fn two_layers_right_legs_step_onto_10_then_20_cm_situation_c() {
+    for delay in [0, 20] {
+        two_layers(delay);
+    }
+}
+
+fn two_layers(delay: usize) {
     // The paper's experiment: one layer, then two (Fig. 13-20).
     let low = right_brick(-0.85, 0.5, 0.1);
     let high = right_brick(-1.35, 1.5, 0.2);
@@ -107,7 +119,7 @@ fn two_layers_right_legs_step_onto_10_then_20_cm_situation_c() {
             bricks: vec![low, high],
             ..Terrain::default()
         },
-        20,
+        delay,
     );
     sim.stand_up();
     let out = walk(&mut sim, 10);
