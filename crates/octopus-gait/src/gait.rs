@@ -388,6 +388,9 @@ impl Gait {
                 let first = self.sync_move(name, start, down, true)?;
                 self.sync_move(name, down, across, false)?;
                 self.sync_move(name, across, f, false)?;
+                for leg in &mut self.legs {
+                    leg.reset();
+                }
                 self.begin(Mode::Sync(
                     GaitState::StandingUp,
                     first,
@@ -792,6 +795,9 @@ impl Gait {
                     self.mode = Mode::Sync(state, mv, queue);
                 } else if mv.is_done() {
                     self.mode = if state == GaitState::SittingDown {
+                        for leg in &mut self.legs {
+                            leg.reset();
+                        }
                         Mode::Home
                     } else {
                         Mode::Standing

@@ -266,6 +266,16 @@ impl LegMachine {
         self.target_m = p;
     }
 
+    /// Forgets any swing or fault: the leg stands (after sitting down or
+    /// before standing up, when every foot moves together).
+    pub(crate) fn reset(&mut self) {
+        self.phase = LegPhase::Stance;
+        self.retries = 0;
+        self.raise_m = 0.0;
+        self.aborting = None;
+        self.halt = None;
+    }
+
     /// Stops the leg where it is (fault elsewhere).
     pub(crate) fn hold(&mut self) {
         if self.phase.is_swinging() {

@@ -177,6 +177,21 @@ fn a_foot_that_does_not_follow_halts_the_gait() {
     assert_eq!(g.step(&inp).legs.map(|l| l.target_m), held);
     assert!(g.command(GaitCommand::Stop).is_err());
     g.command(GaitCommand::SitDown).unwrap();
+    // Sitting down ends at home with every leg reset, ready to stand again.
+    inp.legs[2].foot_m = g.legs[2].target_m();
+    let mut out = g.step(&inp);
+    for _ in 0..100_000 {
+        if out.state == GaitState::Home {
+            break;
+        }
+        for i in 0..LEG_COUNT {
+            inp.legs[i].foot_m = out.legs[i].target_m;
+        }
+        out = g.step(&inp);
+    }
+    assert_eq!(out.state, GaitState::Home);
+    assert!(out.legs.iter().all(|l| l.phase == LegPhase::Stance));
+    g.command(GaitCommand::StandUp).unwrap();
 }
 
 #[test]
