@@ -388,6 +388,9 @@ impl Gait {
                 let first = self.sync_move(name, start, down, true)?;
                 self.sync_move(name, down, across, false)?;
                 self.sync_move(name, across, f, false)?;
+                for leg in &mut self.legs {
+                    leg.reset();
+                }
                 self.begin(Mode::Sync(
                     GaitState::StandingUp,
                     first,
@@ -640,7 +643,15 @@ impl Gait {
     }
 
     fn margin_of(&self, feet: &[Vec3; LEG_COUNT], supporting: impl Fn(usize) -> bool) -> f64 {
-        let com = self.ws.com_m(feet);
+        self.margin_with_com(feet, &self.ws.com_m(feet), supporting)
+    }
+
+    fn margin_with_com(
+        &self,
+        feet: &[Vec3; LEG_COUNT],
+        com: &Vec3,
+        supporting: impl Fn(usize) -> bool,
+    ) -> f64 {
         let mut pts = [[0.0; 2]; LEG_COUNT];
         let mut n = 0;
         for i in (0..LEG_COUNT).filter(|&i| supporting(i)) {
@@ -660,12 +671,13 @@ impl Gait {
                 Side::Right => right += 1,
             }
         }
+        let com = self.ws.com_m(&feet);
         SupportReport {
             legs: left + right,
             left,
             right,
-            margin_m: self.margin_of(&feet, stance),
-            com_m: self.ws.com_m(&feet),
+            margin_m: self.margin_with_com(&feet, &com, stance),
+            com_m: com,
         }
     }
 
@@ -830,6 +842,9 @@ impl Gait {
                     self.mode = Mode::Sync(state, mv, queue);
                 } else if mv.is_done() {
                     self.mode = if state == GaitState::SittingDown {
+                        for leg in &mut self.legs {
+                            leg.reset();
+                        }
                         Mode::Home
                     } else {
                         Mode::Standing
