@@ -9,6 +9,11 @@ use std::time::Duration;
 
 use octopus_telemetry::{LogWriter, TelemetryConsumer};
 
+/// Cycles of history the flight recorder keeps (5 s at 1 kHz).
+pub const FLIGHT_RECORDER_CYCLES: usize = 5000;
+/// Cycles recorded after a fault before the flight recorder is written (1 s).
+pub const FLIGHT_RECORDER_AFTER_CYCLES: u64 = 1000;
+
 /// What the writer did, returned when it finishes.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LogSummary {
@@ -22,6 +27,8 @@ pub struct LogSummary {
     pub first_last: Option<(u64, u64)>,
     /// Cycle-number gaps seen (should equal drops).
     pub gaps: u64,
+    /// Flight-recorder dumps written (one per fault).
+    pub flight_dumps: Vec<PathBuf>,
 }
 
 /// Starts the writer; it ends when the loop drops its producer and the ring is empty.
@@ -31,11 +38,36 @@ pub fn spawn(
     mut consumer: TelemetryConsumer,
 ) -> anyhow::Result<JoinHandle<anyhow::Result<LogSummary>>> {
     let mut writer = LogWriter::create(&path, &metadata)?;
+    let dump_dir = path.parent().map(PathBuf::from).unwrap_or_default();
     Ok(std::thread::Builder::new()
         .name("octopus-log".into())
         .spawn(move || {
             let mut first_last: Option<(u64, u64)> = None;
             let mut gaps = 0;
+            // The flight recorder: the last seconds of full-rate records, written
+            // to their own file with the fault's cause and cycle when one begins
+            // (plus a second after it, so the reaction is in the file too).
+            let mut recorder = octopus_safety::FlightRecorder::new(FLIGHT_RECORDER_CYCLES);
+            let mut trigger = octopus_safety::FaultTrigger::new();
+            let mut pending: Option<(octopus_safety::FaultStamp, u64)> = None;
+            let mut flight_dumps = Vec::new();
+            let dump = |recorder: &octopus_safety::FlightRecorder,
+                        stamp: &octopus_safety::FaultStamp,
+                        dumps: &mut Vec<PathBuf>| {
+                let file = dump_dir.join(format!("flight-{}-{}.mcap", stamp.cycle, stamp.cause));
+                match recorder.write_mcap(&file, stamp, &metadata) {
+                    Ok(n) => {
+                        eprintln!(
+                            "octopusd: fault {} at cycle {}: flight recorder ({n} cycles) in {}",
+                            stamp.cause,
+                            stamp.cycle,
+                            file.display()
+                        );
+                        dumps.push(file);
+                    }
+                    Err(e) => eprintln!("octopusd: flight recorder not written: {e}"),
+                }
+            };
             loop {
                 let mut any = false;
                 while let Some(r) = consumer.pop() {
@@ -47,6 +79,18 @@ pub fn spawn(
                     }
                     first_last = Some((first_last.map_or(r.cycle, |f| f.0), r.cycle));
                     writer.write(&r)?;
+                    recorder.push(&r);
+                    if let Some(stamp) = trigger.watch(&r)
+                        && pending.is_none()
+                    {
+                        pending = Some((stamp, r.cycle + FLIGHT_RECORDER_AFTER_CYCLES));
+                    }
+                    if let Some((stamp, due)) = pending
+                        && r.cycle >= due
+                    {
+                        dump(&recorder, &stamp, &mut flight_dumps);
+                        pending = None;
+                    }
                 }
                 if !any {
                     if consumer.is_abandoned() {
@@ -54,6 +98,9 @@ pub fn spawn(
                     }
                     std::thread::sleep(Duration::from_millis(2));
                 }
+            }
+            if let Some((stamp, _)) = pending {
+                dump(&recorder, &stamp, &mut flight_dumps);
             }
             let cycles = writer.written();
             writer.finish()?;
@@ -63,6 +110,7 @@ pub fn spawn(
                 dropped: consumer.dropped(),
                 first_last,
                 gaps,
+                flight_dumps,
             })
         })?)
 }

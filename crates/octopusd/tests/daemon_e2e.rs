@@ -355,3 +355,70 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
         "{err}"
     );
 }
+
+#[test]
+fn a_drive_fault_in_stance_holds_the_robot_and_dumps_the_flight_recorder() {
+    // A scenario file: flat ground, leg 5 actuator 1 faults at t = 4 s
+    // (standing, after stand-up; the sim's time starts at the daemon's start).
+    let dir = std::env::temp_dir().join(format!("octopusd-e2e-faultsc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = dir.join("fault.toml");
+    std::fs::write(
+        &sc,
+        "name = \"flat-drive-fault\"\nseed = 1\n[[faults]]\nkind = \"drive-fault\"\n\
+         at_s = 4.0\nleg = 5\nactuator = 1\nerror_code = 0xFF00\n",
+    )
+    .unwrap();
+    let mut d = start("fault", sc.to_str().unwrap());
+    let mut c = Client::connect(&d.socket).unwrap();
+    ok(&mut c, Request::Enable);
+    wait_mode(&mut c, "home", 5.0);
+    let before = body(&status(&mut c));
+    // Wait for the fault (robot time 4 s).
+    let t0 = Instant::now();
+    let s = loop {
+        let s = status(&mut c);
+        if !s["fault"].is_null() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "no fault: {s}");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert_eq!(s["mode"], "fault");
+    assert!(s["fault"].as_str().unwrap().contains("drive_fault"), "{s}");
+    // Motion is refused; the robot stands on its other 17 drives and the brake.
+    assert!(!c.call(&Request::Stand).unwrap().ok);
+    std::thread::sleep(Duration::from_millis(300));
+    let held = body(&status(&mut c));
+    assert!(
+        (held[1] - before[1]).abs() < 0.02,
+        "body dropped: {before:?} -> {held:?}"
+    );
+    // The injected fault clears at once, so reset-fault recovers.
+    ok(&mut c, Request::ResetFault);
+    wait_mode(&mut c, "home", 10.0);
+    let err = sigterm_and_wait(&mut d);
+    assert!(err.contains("flight recorder"), "{err}");
+    let dump = std::fs::read_dir(&d.dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("flight-")
+        })
+        .expect("a flight-recorder file next to the log");
+    let log = octopus_telemetry::read_log(&dump).unwrap();
+    assert_eq!(
+        log.metadata.get("fault_cause").map(String::as_str),
+        Some("drive_fault")
+    );
+    let fault_cycle: u64 = log.metadata["fault_cycle"].parse().unwrap();
+    assert!(log.cycles.first().unwrap().cycle < fault_cycle);
+    assert!(log.cycles.last().unwrap().cycle >= fault_cycle);
+    for w in log.cycles.windows(2) {
+        assert_eq!(w[1].cycle, w[0].cycle + 1, "contiguous cycles");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
