@@ -146,29 +146,43 @@ fn read_bounded_line(
     }
 }
 
+/// Requests a client may send in a burst before the rate limit applies.
+pub const RATE_BURST: u32 = 100;
+/// Sustained requests per second allowed per connection.
+pub const RATE_PER_S: f64 = 200.0;
+
 fn handle(reader: impl Read, mut writer: impl Write, shared: &Shared) {
     let mut reader = BufReader::new(reader);
     let mut buf = Vec::with_capacity(512);
+    let started = std::time::Instant::now();
+    let mut limiter = octopus_safety::RateLimiter::new(RATE_BURST, RATE_PER_S);
     loop {
         let line = match read_bounded_line(&mut reader, &mut buf) {
             Ok(None) | Err(_) => return,
             Ok(Some(Err(len))) => {
+                // An oversized request is refused and the client cut off: it
+                // is either broken or hostile, and must not hold a thread.
                 let e = ProtocolError::new(
                     ErrorCode::Malformed,
                     format!(
-                        "request line of {len} bytes exceeds the {MAX_REQUEST_BYTES}-byte limit"
+                        "request line of {len} bytes exceeds the {MAX_REQUEST_BYTES}-byte limit; closing the connection"
                     ),
                 );
-                if writer
-                    .write_all(Reply::err("", e).to_line().as_bytes())
-                    .is_err()
-                {
-                    return;
-                }
-                continue;
+                let _ = writer.write_all(Reply::err("", e).to_line().as_bytes());
+                return;
             }
             Ok(Some(Ok(()))) => buf.clone(),
         };
+        if !limiter.try_take(started.elapsed().as_secs_f64()) {
+            let e = ProtocolError::new(
+                ErrorCode::Failed,
+                format!(
+                    "more than {RATE_PER_S} requests per second (burst {RATE_BURST}); closing the connection"
+                ),
+            );
+            let _ = writer.write_all(Reply::err("", e).to_line().as_bytes());
+            return;
+        }
         let text = match std::str::from_utf8(&line) {
             Ok(t) => t.trim_end_matches(['\n', '\r']),
             Err(_) => {

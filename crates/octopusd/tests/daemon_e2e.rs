@@ -194,7 +194,6 @@ fn hostile_requests_get_errors_and_never_move_the_robot() {
     ok(&mut c, Request::Stand);
     wait_mode(&mut c, "standing", 60.0);
     let before = status(&mut c);
-    let huge = format!("{}\n", "{".repeat(100_000));
     let lines = [
         "garbage\n",
         "[]\n",
@@ -205,12 +204,35 @@ fn hostile_requests_get_errors_and_never_move_the_robot() {
         "{\"cmd\":\"turn\",\"angle_deg\":\"left\"}\n",
         "{\"cmd\":\"status\",\"x\":1}\n",
         "{\"cmd\":\"sit\",\"now\":true}\n",
-        huge.as_str(),
         "{\"cmd\":\"stand\"}\n",
     ];
     for line in lines {
         let r = c.send_raw(line).unwrap();
         assert!(!r.ok, "accepted: {}", &line[..line.len().min(60)]);
+    }
+    // An oversized line gets an error and the client is cut off.
+    {
+        let mut big = Client::connect(&d.socket).unwrap();
+        let r = big.send_raw(&format!("{}\n", "{".repeat(100_000))).unwrap();
+        assert!(
+            !r.ok && r.error.as_ref().unwrap().message.contains("closing"),
+            "{r:?}"
+        );
+        assert!(big.send_raw("{\"cmd\":\"status\"}\n").is_err(), "cut off");
+    }
+    // A flooding client is cut off after its burst.
+    {
+        let mut s = UnixStream::connect(&d.socket).unwrap();
+        let flood = "{\"cmd\":\"status\"}\n".repeat(1000);
+        let _ = s.write_all(flood.as_bytes());
+        let mut all = String::new();
+        let _ = s.read_to_string(&mut all);
+        let replies = all.lines().count();
+        assert!(replies < 1000, "flood served in full ({replies} replies)");
+        assert!(
+            all.lines().last().unwrap().contains("requests per second"),
+            "{all}"
+        );
     }
     // Invalid UTF-8 and a client that hangs up mid-line.
     {
