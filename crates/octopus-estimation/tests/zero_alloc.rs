@@ -2,52 +2,11 @@
 //! kind, with calibration capture and events firing) allocates nothing:
 //! checked with a counting global allocator over thousands of cycles.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use octopus_estimation::{ContactEstimation, EstimationConfig, EstimatorInput, FilterKind};
 use octopus_kinematics::{LEG_COUNT, Vec3};
 use octopus_robot::RobotDescription;
 
-struct Counting;
-
-thread_local! {
-    /// Counting is per thread: the test harness's own threads allocate at
-    /// will (printing, bookkeeping) and must not be blamed on the estimator.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-fn counting() -> bool {
-    COUNTING.try_with(Cell::get).unwrap_or(false)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System.alloc` with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+// Counting per thread: octopus_testkit's global allocator.
 
 /// Standing lengths, with leg 1 swinging and pressing down periodically so
 /// touchdown and lift-off events fire.
@@ -102,8 +61,8 @@ fn six_leg_estimate_and_detection_never_allocate() {
         pipe.update(&data[0]).unwrap();
         let mut events = 0;
         let mut sum = 0.0;
-        ALLOCATIONS.store(0, Ordering::Relaxed);
-        COUNTING.set(true);
+        octopus_testkit::reset_count();
+        octopus_testkit::set_counting(true);
         for (k, input) in data.iter().enumerate() {
             if k == 100 {
                 pipe.estimator.start_calibration_cycles(50).unwrap();
@@ -112,8 +71,8 @@ fn six_leg_estimate_and_detection_never_allocate() {
             events += ev.len();
             sum += est.legs[0].force_body_n.norm();
         }
-        COUNTING.set(false);
-        let n = ALLOCATIONS.load(Ordering::Relaxed);
+        octopus_testkit::set_counting(false);
+        let n = octopus_testkit::allocations();
         assert_eq!(n, 0, "{kind:?}: {n} allocations in 5000 cycles");
         // The loop really did work: events fired and forces were computed.
         assert!(events >= 4, "{kind:?}: {events} events");

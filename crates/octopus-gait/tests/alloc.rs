@@ -4,62 +4,27 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use common::{Brick, Plant, Terrain};
 use octopus_gait::{Gait, GaitCommand, GaitConfig, GaitEvent, GaitState, LegEvent};
 use octopus_robot::RobotDescription;
 
-struct Counting;
-
-// Per thread: the test harness's own threads may allocate meanwhile (they
-// made a process-wide counter flaky); only this test's thread is counted.
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn count_one() {
-    // `try_with`: the allocator may run while thread-locals are torn down.
-    let _ = COUNTING.try_with(|c| {
-        if c.get() {
-            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        }
-    });
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+// Counting per thread: octopus_testkit's global allocator.
 
 #[test]
 fn gait_step_never_allocates() {
     // The counter works: a box while counting is seen.
-    COUNTING.with(|c| c.set(true));
+    octopus_testkit::set_counting(true);
     let probe = std::hint::black_box(Box::new(7u64));
-    COUNTING.with(|c| c.set(false));
+    octopus_testkit::set_counting(false);
     assert_eq!(*probe, 7);
-    assert_eq!(ALLOCATIONS.with(|a| a.replace(0)), 1);
+    assert_eq!(
+        {
+            let n = octopus_testkit::allocations();
+            octopus_testkit::reset_count();
+            n
+        },
+        1
+    );
     let robot = RobotDescription::octopus3();
     let terrain = Terrain {
         bricks: vec![Brick::new(0.15, 0.7, -0.85, -3.0, 0.2)],
@@ -75,9 +40,9 @@ fn gait_step_never_allocates() {
         }
         loop {
             let inputs = plant.inputs();
-            COUNTING.with(|c| c.set(true));
+            octopus_testkit::set_counting(true);
             let out = gait.step(&inputs);
-            COUNTING.with(|c| c.set(false));
+            octopus_testkit::set_counting(false);
             cycles += 1;
             blocked += out
                 .legs
@@ -123,7 +88,7 @@ fn gait_step_never_allocates() {
         "blocked {blocked}, raised {raised}"
     );
     assert_eq!(
-        ALLOCATIONS.with(|a| a.get()),
+        octopus_testkit::allocations(),
         0,
         "allocations in {cycles} cycles"
     );

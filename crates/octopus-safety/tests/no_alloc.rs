@@ -2,9 +2,6 @@
 //! many supervised cycles (normal, shaped, held), fault events, lease and
 //! rate-limit calls and flight-recorder pushes.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-
 use octopus_bus::BusFeedback;
 use octopus_bus::cia402::{Cia402State, StatusWord};
 use octopus_kinematics::Vec3;
@@ -15,34 +12,7 @@ use octopus_safety::{
 };
 use octopus_telemetry::CycleRecord;
 
-struct Counting;
-
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+// Counting per thread: octopus_testkit's global allocator.
 
 #[test]
 fn per_cycle_paths_do_not_allocate() {
@@ -64,7 +34,7 @@ fn per_cycle_paths_do_not_allocate() {
     let mut rec = CycleRecord::default();
     let phases = [LegPhaseClass::Stance; LEGS];
 
-    COUNTING.store(true, Ordering::SeqCst);
+    octopus_testkit::set_counting(true);
     let mut events = 0usize;
     for k in 0..20_000u64 {
         // A sine on every axis, a jump every 5000 cycles, NaN now and then.
@@ -106,7 +76,7 @@ fn per_cycle_paths_do_not_allocate() {
         let _ = lease.poll(t);
         let _ = rate.try_take(t);
     }
-    COUNTING.store(false, Ordering::SeqCst);
+    octopus_testkit::set_counting(false);
     assert!(events > 4, "the run exercised violations: {events}");
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0);
+    assert_eq!(octopus_testkit::allocations(), 0);
 }

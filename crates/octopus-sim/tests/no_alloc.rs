@@ -4,48 +4,10 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use common::*;
 use nalgebra::Vector3;
 
-struct Counting;
-
-// Per thread, so the test harness's own threads cannot make it flaky.
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn count_one() {
-    let _ = COUNTING.try_with(|c| {
-        if c.get() {
-            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        }
-    });
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new: usize) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+// Counting per thread: octopus_testkit's global allocator.
 
 #[test]
 fn exchange_does_not_allocate() {
@@ -70,16 +32,23 @@ fn exchange_does_not_allocate() {
         .unwrap();
     let mut h = Holder::new(targets[0]);
     // The counter works: a box while counting is seen.
-    COUNTING.with(|c| c.set(true));
+    octopus_testkit::set_counting(true);
     let probe = std::hint::black_box(Box::new(7u64));
-    COUNTING.with(|c| c.set(false));
-    assert_eq!((*probe, ALLOCATIONS.with(|a| a.replace(0))), (7, 1));
-    COUNTING.with(|c| c.set(true));
+    octopus_testkit::set_counting(false);
+    assert_eq!(
+        (*probe, {
+            let n = octopus_testkit::allocations();
+            octopus_testkit::reset_count();
+            n
+        }),
+        (7, 1)
+    );
+    octopus_testkit::set_counting(true);
     for t in &targets {
         h.targets = *t;
         h.step(&mut sim);
     }
-    COUNTING.with(|c| c.set(false));
-    assert_eq!(ALLOCATIONS.with(|a| a.get()), 0);
+    octopus_testkit::set_counting(false);
+    assert_eq!(octopus_testkit::allocations(), 0);
     assert!(sim.time_s() > 1.4);
 }

@@ -2,9 +2,6 @@
 //! (simulated drives, kinematics, estimator, gait, limits, telemetry push)
 //! while the robot walks, counted by a global allocator.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
 use octopus_gait::GaitState;
 use octopus_robot::RobotDescription;
@@ -12,38 +9,6 @@ use octopus_sim::{Scenario, SimRobot};
 use octopus_telemetry::CycleRecord;
 use octopusd::controller::Controller;
 use octopusd::link::ControlCommand;
-
-struct Counting;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts on this thread.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new: usize) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new) }
-    }
-}
-
-#[global_allocator]
-static ALLOC: Counting = Counting;
 
 #[test]
 fn ten_thousand_walking_cycles_allocate_nothing() {
@@ -87,29 +52,25 @@ fn ten_thousand_walking_cycles_allocate_nothing() {
     for _ in 0..1000 {
         step(&mut ctl, &mut sim);
     }
-    COUNTING.with(|c| c.set(true));
-    for i in 0..10_000 {
-        step(&mut ctl, &mut sim);
-        // Commands are handled on the loop too: refused and accepted ones.
-        if i == 3000 {
-            assert!(ctl.handle(ControlCommand::Calibrate).is_err());
-            assert!(ctl.handle(ControlCommand::Turn { angle_rad: 0.3 }).is_err());
-            assert!(ctl.handle(ControlCommand::Enable).is_ok());
+    let ((), allocations) = octopus_testkit::count_allocations(|| {
+        for i in 0..10_000 {
+            step(&mut ctl, &mut sim);
+            // Commands are handled on the loop too: refused and accepted ones.
+            if i == 3000 {
+                assert!(ctl.handle(ControlCommand::Calibrate).is_err());
+                assert!(ctl.handle(ControlCommand::Turn { angle_rad: 0.3 }).is_err());
+                assert!(ctl.handle(ControlCommand::Enable).is_ok());
+            }
+            if i == 9990 {
+                ctl.handle(ControlCommand::Stop).unwrap();
+            }
         }
-        if i == 9990 {
-            ctl.handle(ControlCommand::Stop).unwrap();
-        }
-    }
-    COUNTING.with(|c| c.set(false));
+    });
     assert_eq!(
         ctl.gait_state(),
         GaitState::Walking,
         "the robot kept walking"
     );
     assert!(ctl.fault().is_none(), "{:?}", ctl.fault());
-    assert_eq!(
-        COUNT.with(|c| c.get()),
-        0,
-        "allocations on the real-time path"
-    );
+    assert_eq!(allocations, 0, "allocations on the real-time path");
 }
