@@ -349,6 +349,15 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
         }
     };
     let mut c2 = Client::connect(&d2.socket).unwrap();
+    // The first snapshot arrives 20 cycles after start: wait for the loop.
+    let t0 = Instant::now();
+    while status(&mut c2)["cycle"].as_u64() == Some(0) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the loop did not start"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
     assert!(
         status(&mut c2)["calibration"]
             .as_str()
@@ -380,15 +389,16 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
 
 #[test]
 fn a_drive_fault_in_stance_holds_the_robot_and_dumps_the_flight_recorder() {
-    // A scenario file: flat ground, leg 5 actuator 1 faults at t = 4 s
-    // (standing, after stand-up; the sim's time starts at the daemon's start).
+    // A scenario file: flat ground, leg 5 actuator 1 faults at t = 120 s of
+    // robot time (well after enabling even when this test is slow to connect:
+    // in --fast mode robot time runs many times faster than the wall clock).
     let dir = std::env::temp_dir().join(format!("octopusd-e2e-faultsc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let sc = dir.join("fault.toml");
     std::fs::write(
         &sc,
         "name = \"flat-drive-fault\"\nseed = 1\n[[faults]]\nkind = \"drive-fault\"\n\
-         at_s = 4.0\nleg = 5\nactuator = 1\nerror_code = 0xFF00\n",
+         at_s = 120.0\nleg = 5\nactuator = 1\nerror_code = 0xFF00\n",
     )
     .unwrap();
     let mut d = start("fault", sc.to_str().unwrap());
@@ -396,7 +406,7 @@ fn a_drive_fault_in_stance_holds_the_robot_and_dumps_the_flight_recorder() {
     ok(&mut c, Request::Enable);
     wait_mode(&mut c, "home", 5.0);
     let before = body(&status(&mut c));
-    // Wait for the fault (robot time 4 s).
+    // Wait for the fault (robot time 120 s).
     let t0 = Instant::now();
     let s = loop {
         let s = status(&mut c);
