@@ -29,7 +29,13 @@ fn start(name: &str, scenario: &str) -> Daemon {
     let dir = std::env::temp_dir().join(format!("octopusd-e2e-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let socket = dir.join("d.sock");
+    start_in(dir, "d.sock", scenario)
+}
+
+/// Starts the daemon with its log (and calibration) in `dir`, which is kept
+/// as it is; the returned handle removes it when dropped.
+fn start_in(dir: PathBuf, socket_name: &str, scenario: &str) -> Daemon {
+    let socket = dir.join(socket_name);
     let child = Command::new(env!("CARGO_BIN_EXE_octopusd"))
         .args([
             "run",
@@ -315,39 +321,9 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
     let text = std::fs::read_to_string(&file).unwrap();
     // A restart with the same configuration loads it.
     let keep = d.dir.clone();
-    let d2 = {
-        // Reuse the directory: start() would wipe it, so start by hand.
-        let socket = keep.join("d2.sock");
-        let child = Command::new(env!("CARGO_BIN_EXE_octopusd"))
-            .args([
-                "run",
-                "--fast",
-                "--rt-priority",
-                "0",
-                "--no-mlock",
-                "--scenario",
-                "flat",
-            ])
-            .arg("--socket")
-            .arg(&socket)
-            .arg("--log-dir")
-            .arg(&keep)
-            .stdin(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let t0 = Instant::now();
-        while UnixStream::connect(&socket).is_err() {
-            assert!(t0.elapsed() < Duration::from_secs(30));
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        Daemon {
-            child,
-            socket,
-            log: keep.join("unused.mcap"),
-            dir: keep.join("nothing-to-remove"),
-        }
-    };
+    // Reuse the directory (start() would wipe it). The first daemon's
+    // handle removes it at the end of the test.
+    let d2 = start_in(keep.clone(), "d2.sock", "flat");
     let mut c2 = Client::connect(&d2.socket).unwrap();
     // The first snapshot arrives 20 cycles after start: wait for the loop.
     let t0 = Instant::now();
