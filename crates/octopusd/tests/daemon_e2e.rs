@@ -26,26 +26,29 @@ impl Drop for Daemon {
 }
 
 fn start(name: &str, scenario: &str) -> Daemon {
+    start_paced(name, scenario, "--fast")
+}
+
+/// Like [`start`] with a pacing flag: `--fast`, or `--real-time` where the
+/// test needs robot time to follow the wall clock (e.g. a fault at t).
+fn start_paced(name: &str, scenario: &str, pacing: &str) -> Daemon {
     let dir = std::env::temp_dir().join(format!("octopusd-e2e-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    start_in(dir, "d.sock", scenario)
+    start_in(dir, "d.sock", scenario, pacing)
 }
 
 /// Starts the daemon with its log (and calibration) in `dir`, which is kept
 /// as it is; the returned handle removes it when dropped.
-fn start_in(dir: PathBuf, socket_name: &str, scenario: &str) -> Daemon {
+fn start_in(dir: PathBuf, socket_name: &str, scenario: &str, pacing: &str) -> Daemon {
     let socket = dir.join(socket_name);
-    let child = Command::new(env!("CARGO_BIN_EXE_octopusd"))
-        .args([
-            "run",
-            "--fast",
-            "--rt-priority",
-            "0",
-            "--no-mlock",
-            "--scenario",
-            scenario,
-        ])
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_octopusd"));
+    cmd.arg("run");
+    if pacing == "--fast" {
+        cmd.arg("--fast");
+    }
+    let child = cmd
+        .args(["--rt-priority", "0", "--no-mlock", "--scenario", scenario])
         .arg("--socket")
         .arg(&socket)
         .arg("--log-dir")
@@ -323,7 +326,7 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
     let keep = d.dir.clone();
     // Reuse the directory (start() would wipe it). The first daemon's
     // handle removes it at the end of the test.
-    let d2 = start_in(keep.clone(), "d2.sock", "flat");
+    let d2 = start_in(keep.clone(), "d2.sock", "flat", "--fast");
     let mut c2 = Client::connect(&d2.socket).unwrap();
     // The first snapshot arrives 20 cycles after start: wait for the loop.
     let t0 = Instant::now();
@@ -365,24 +368,24 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
 
 #[test]
 fn a_drive_fault_in_stance_holds_the_robot_and_dumps_the_flight_recorder() {
-    // A scenario file: flat ground, leg 5 actuator 1 faults at t = 120 s of
-    // robot time (well after enabling even when this test is slow to connect:
-    // in --fast mode robot time runs many times faster than the wall clock).
+    // A scenario file: flat ground, leg 5 actuator 1 faults at t = 10 s. The
+    // daemon runs at 1 kHz wall time here, so the fault comes after this test
+    // has enabled the drives however fast the machine is.
     let dir = std::env::temp_dir().join(format!("octopusd-e2e-faultsc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let sc = dir.join("fault.toml");
     std::fs::write(
         &sc,
         "name = \"flat-drive-fault\"\nseed = 1\n[[faults]]\nkind = \"drive-fault\"\n\
-         at_s = 120.0\nleg = 5\nactuator = 1\nerror_code = 0xFF00\n",
+         at_s = 10.0\nleg = 5\nactuator = 1\nerror_code = 0xFF00\n",
     )
     .unwrap();
-    let mut d = start("fault", sc.to_str().unwrap());
+    let mut d = start_paced("fault", sc.to_str().unwrap(), "--real-time");
     let mut c = Client::connect(&d.socket).unwrap();
     ok(&mut c, Request::Enable);
     wait_mode(&mut c, "home", 5.0);
     let before = body(&status(&mut c));
-    // Wait for the fault (robot time 120 s).
+    // Wait for the fault (robot time 10 s).
     let t0 = Instant::now();
     let s = loop {
         let s = status(&mut c);
@@ -402,8 +405,17 @@ fn a_drive_fault_in_stance_holds_the_robot_and_dumps_the_flight_recorder() {
         (held[1] - before[1]).abs() < 0.02,
         "body dropped: {before:?} -> {held:?}"
     );
-    // The injected fault clears at once, so reset-fault recovers.
+    // The injected fault clears at once, so reset-fault recovers (the next
+    // snapshots, 20 cycles apart, show the fault gone).
     ok(&mut c, Request::ResetFault);
+    let t0 = Instant::now();
+    while !status(&mut c)["fault"].is_null() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "reset-fault did not clear it"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
     wait_mode(&mut c, "home", 10.0);
     let err = sigterm_and_wait(&mut d);
     assert!(err.contains("flight recorder"), "{err}");
