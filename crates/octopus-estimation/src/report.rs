@@ -184,13 +184,21 @@ fn render(title: &str, series: &[LoadSeries], width: u32, height: u32) -> Result
             .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
+    encode_png(&rgb, width, height)
+}
+
+/// Encodes an 8-bit RGB buffer (as plotters' bitmap backend draws it) as PNG.
+/// Shared with the run reports, so every plot of the project is written alike.
+pub fn encode_png(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
     let mut png = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut png, width, height);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
+        // Fast is png 0.17's default; said here so both callers get it alike.
+        enc.set_compression(png::Compression::Fast);
         let mut w = enc.write_header().map_err(|e| e.to_string())?;
-        w.write_image_data(&rgb).map_err(|e| e.to_string())?;
+        w.write_image_data(rgb).map_err(|e| e.to_string())?;
     }
     Ok(png)
 }

@@ -263,16 +263,7 @@ pub fn render(fig: &Figure, width: u32, height: u32) -> Result<Vec<u8>, String> 
             .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
-    let mut png = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut png, width, height);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.set_compression(png::Compression::Fast);
-        let mut w = enc.write_header().map_err(|e| e.to_string())?;
-        w.write_image_data(&rgb).map_err(|e| e.to_string())?;
-    }
-    Ok(png)
+    octopus_estimation::report::encode_png(&rgb, width, height)
 }
 
 #[cfg(test)]
