@@ -690,6 +690,49 @@ impl Gait {
         self.event = Some(GaitEvent::Halted(reason));
     }
 
+    /// Stops the motion in progress because of a fault outside the gait
+    /// (every leg holds; from `Halted` only `SitDown` is accepted). A gait
+    /// at home or standing still has nothing to stop and stays as it is.
+    /// Returns whether it halted.
+    pub fn halt_external(&mut self) -> bool {
+        match self.state() {
+            GaitState::Home | GaitState::Standing | GaitState::Halted => false,
+            _ => {
+                self.halt(HaltReason::External);
+                true
+            }
+        }
+    }
+
+    /// Re-seeds every leg's target with the measured feet `feet_m` (B, m),
+    /// for a gait that is not moving (`Home`, `Standing`, `Halted`): after
+    /// the drives were re-enabled their positions may differ from the old
+    /// targets (held, quick-stopped, put down), and the next motion must
+    /// start where the feet are. Refused while moving.
+    pub fn reseed(&mut self, feet_m: &[Vec3; LEG_COUNT]) -> Result<(), GaitError> {
+        let state = self.state();
+        if !matches!(
+            state,
+            GaitState::Home | GaitState::Standing | GaitState::Halted
+        ) {
+            return Err(GaitError::WrongState {
+                command: "reseed",
+                state,
+            });
+        }
+        for (i, f) in feet_m.iter().enumerate() {
+            if !f.iter().all(|c| c.is_finite()) {
+                return Err(GaitError::NotFinite {
+                    command: "reseed",
+                    param: "foot",
+                    value: f.x + f.y + f.z,
+                });
+            }
+            self.legs[i].set_target(*f);
+        }
+        Ok(())
+    }
+
     /// Checks the measured feet against the targets; halts on a fault.
     fn check_inputs(&mut self, inputs: &GaitInputs) -> bool {
         if !(inputs.dt_s.is_finite() && inputs.dt_s > 0.0 && inputs.dt_s < 1.0) {

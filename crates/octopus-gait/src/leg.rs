@@ -171,6 +171,10 @@ pub enum HaltReason {
         /// The value given (s).
         dt_s: f64,
     },
+    /// A fault outside the gait (drive, bus, safety supervisor, e-stop)
+    /// stopped the motion; the controller's fault names the cause.
+    #[error("stopped by a controller fault")]
+    External,
 }
 
 /// Something that happened to a leg this cycle.

@@ -303,3 +303,84 @@ fn a_tripod_does_not_lift_off_a_supporting_tripod_foot_without_contact() {
     assert_eq!(out.state, GaitState::Halted);
     assert_eq!(out.last_fault, Some(HaltReason::SupportLost { leg: 2 }));
 }
+
+#[test]
+fn an_external_fault_halts_a_motion_and_holds_every_foot() {
+    // Standing still there is nothing to stop: the gait stays standing.
+    let mut g = standing();
+    assert!(!g.halt_external());
+    assert_eq!(g.state(), GaitState::Standing);
+    // Mid-swing: the gait halts, the swinging legs are held where they are
+    // and the targets no longer move.
+    let mut inp = all_in_contact(&g);
+    g.command(GaitCommand::Walk {
+        steps: 2,
+        step_m: 0.1,
+        heading_rad: 0.0,
+    })
+    .unwrap();
+    let mut out = g.step(&inp);
+    for _ in 0..400 {
+        for i in 0..LEG_COUNT {
+            inp.legs[i].foot_m = out.legs[i].target_m;
+            inp.legs[i].ground_contact = !out.legs[i].phase.is_swinging();
+        }
+        out = g.step(&inp);
+    }
+    assert!(
+        out.legs.iter().any(|l| l.phase.is_swinging()),
+        "a leg swings"
+    );
+    assert!(g.halt_external());
+    let held = g.step(&inp);
+    assert_eq!(held.state, GaitState::Halted);
+    assert_eq!(held.last_fault, Some(HaltReason::External));
+    for _ in 0..100 {
+        let again = g.step(&inp);
+        for i in 0..LEG_COUNT {
+            assert_eq!(again.legs[i].target_m, held.legs[i].target_m);
+            assert!(!again.legs[i].phase.is_swinging() || again.legs[i].phase == LegPhase::Held);
+        }
+    }
+    // Halted: walking is refused, sitting down is the way on.
+    assert!(matches!(
+        g.command(GaitCommand::Walk {
+            steps: 1,
+            step_m: 0.1,
+            heading_rad: 0.0
+        }),
+        Err(GaitError::WrongState { .. })
+    ));
+}
+
+#[test]
+fn reseeding_moves_the_targets_to_the_measured_feet_only_at_rest() {
+    let mut g = standing();
+    let moved: [Vec3; LEG_COUNT] =
+        std::array::from_fn(|i| g.legs[i].target_m() + Vec3::new(0.002, -0.003, 0.001));
+    g.reseed(&moved).unwrap();
+    let inp = all_in_contact(&g);
+    let out = g.step(&inp);
+    for i in 0..LEG_COUNT {
+        assert_eq!(out.legs[i].target_m, moved[i]);
+    }
+    // Non-finite feet are refused and change nothing.
+    let mut bad = moved;
+    bad[3].y = f64::NAN;
+    assert!(matches!(g.reseed(&bad), Err(GaitError::NotFinite { .. })));
+    assert_eq!(g.legs[3].target_m(), moved[3]);
+    // While walking the plan owns the targets: refused.
+    g.command(GaitCommand::Walk {
+        steps: 1,
+        step_m: 0.1,
+        heading_rad: 0.0,
+    })
+    .unwrap();
+    assert!(matches!(
+        g.reseed(&moved),
+        Err(GaitError::WrongState {
+            state: GaitState::Walking,
+            ..
+        })
+    ));
+}
