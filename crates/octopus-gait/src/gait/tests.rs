@@ -361,8 +361,8 @@ fn reseeding_moves_the_targets_to_the_measured_feet_only_at_rest() {
     g.reseed(&moved).unwrap();
     let inp = all_in_contact(&g);
     let out = g.step(&inp);
-    for i in 0..LEG_COUNT {
-        assert_eq!(out.legs[i].target_m, moved[i]);
+    for (l, m) in out.legs.iter().zip(moved) {
+        assert_eq!(l.target_m, m);
     }
     // Non-finite feet are refused and change nothing.
     let mut bad = moved;
