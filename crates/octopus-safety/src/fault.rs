@@ -501,9 +501,14 @@ impl OverrunMonitor {
 
     /// One cycle: whether it overran. `Some` on the cycle the budget is exceeded.
     pub fn cycle(&mut self, overran: bool) -> Option<FaultEvent> {
-        if overran {
-            self.level = self.level.saturating_add(1);
-        }
+        self.cycle_missed(overran as u32)
+    }
+
+    /// One cycle that came `missed` whole periods late (0 normally): a loop
+    /// stalled for 100 ms adds 100 at once, not 1. `Some` on the cycle the
+    /// budget is exceeded.
+    pub fn cycle_missed(&mut self, missed: u32) -> Option<FaultEvent> {
+        self.level = self.level.saturating_add(missed);
         self.clean += 1;
         if self.clean >= self.leak_cycles {
             self.clean = 0;
@@ -851,6 +856,25 @@ mod tests {
             .find(|k| o.cycle(k % 50 == 0).is_some())
             .unwrap();
         assert!((250..=450).contains(&trip), "{trip}");
+    }
+
+    #[test]
+    fn a_stall_counts_every_missed_period() {
+        // One cycle 100 periods late trips a budget of 99 at once; 99 does
+        // not, and it leaks away one per 10 cycles (990 cycles).
+        let mut o = OverrunMonitor::new(99, 10);
+        assert!(o.cycle_missed(99).is_none());
+        assert!(o.within_budget());
+        for _ in 0..989 {
+            assert!(o.cycle_missed(0).is_none());
+        }
+        assert!(o.within_budget());
+        let mut o = OverrunMonitor::new(99, 10);
+        assert_eq!(
+            o.cycle_missed(100),
+            Some(FaultEvent::Overruns { count: 100 })
+        );
+        assert!(!o.within_budget());
     }
 
     #[test]
