@@ -15,6 +15,10 @@ use octopus_gait::{
 };
 use octopus_kinematics::{BodyKinematics, FkSeed, LEG_COUNT, Vec3};
 use octopus_robot::RobotDescription;
+use octopus_safety::{
+    BusMonitor, Conditions, DriveReaction, FaultEvent, FaultMachine, FaultState, GaitReaction,
+    LegPhaseClass, LegReaction, OverrunMonitor, ResetRefused,
+};
 use octopus_telemetry::{CycleRecord, EventRecord};
 
 use crate::link::{CalibrationInfo, ControlCommand, Refusal, Snapshot};
@@ -28,6 +32,16 @@ pub const ENABLE_TIMEOUT_CYCLES: u64 = 2000;
 pub const SETTLE_CYCLES: u64 = 300;
 /// Consecutive failed bus cycles tolerated before the bus counts as faulted.
 pub const BUS_FAULT_BUDGET: u32 = 10;
+/// Missed control periods tolerated in the overrun bucket before the loop
+/// counts as faulted: a stall of more than 100 ms, or overruns on more than
+/// one cycle in [`OVERRUN_LEAK_CYCLES`] for a sustained time.
+pub const OVERRUN_BUDGET: u32 = 100;
+/// One missed period leaks out of the overrun bucket every this many cycles.
+pub const OVERRUN_LEAK_CYCLES: u32 = 10;
+/// Speed at which a swinging foot is put down after a stance leg failed (m/s):
+/// the paper's touchdown speed class, slow enough for the detector (400 N)
+/// to stop it before the leg pushes the body up.
+pub const PLACE_DOWN_SPEED_M_S: f64 = 0.03;
 
 /// Power/safety mode of the daemon; the gait runs only in `Enabled`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -137,7 +151,25 @@ pub struct Controller {
     steps_done: u32,
     gait_halt: Option<octopus_gait::HaltReason>,
     motion: Option<&'static str>,
-    bus_failures: u32,
+    /// Latched fault events and their reactions (docs/safety.md section 2).
+    faults: FaultMachine,
+    bus_monitor: BusMonitor,
+    overruns: OverrunMonitor,
+    /// Whole periods the loop woke late before this cycle (`note_timing`).
+    missed_periods: u64,
+    /// Whether the latest bus exchange succeeded.
+    bus_ok: bool,
+    /// Per axis: its drive reported fault last cycle (events on the edge).
+    drive_faulted: [bool; AXIS_COUNT],
+    /// Operator commands that become fault events in the next cycle.
+    pending_estop: bool,
+    pending_link_lost: bool,
+    /// Link lost during a walk: the gait still has to be told to stop.
+    link_stop_pending: bool,
+    /// Per leg being put down after a fault: its current foot target (B, m).
+    place_down: [Option<Vec3>; LEG_COUNT],
+    /// Re-seed the gait with the measured feet when the drives are enabled.
+    reseed_pending: bool,
     force_y_n: [f64; LEG_COUNT],
     /// Shutdown requested: finish the motion, then disable.
     deferred_stop: bool,
@@ -217,7 +249,17 @@ impl Controller {
             steps_done: 0,
             gait_halt: None,
             motion: None,
-            bus_failures: 0,
+            faults: FaultMachine::new(),
+            bus_monitor: BusMonitor::new(BUS_FAULT_BUDGET),
+            overruns: OverrunMonitor::new(OVERRUN_BUDGET, OVERRUN_LEAK_CYCLES),
+            missed_periods: 0,
+            bus_ok: true,
+            drive_faulted: [false; AXIS_COUNT],
+            pending_estop: false,
+            pending_link_lost: false,
+            link_stop_pending: false,
+            place_down: [None; LEG_COUNT],
+            reseed_pending: false,
             force_y_n: [0.0; LEG_COUNT],
             deferred_stop: false,
             enabled_at: 0,
@@ -233,6 +275,12 @@ impl Controller {
     /// The active fault.
     pub fn fault(&self) -> Option<Fault> {
         self.fault
+    }
+
+    /// Whether the drives are enabled and settled (contact preset done):
+    /// motion commands are accepted from now on.
+    pub fn settled(&self) -> bool {
+        self.mode == Mode::Enabled && !self.contact_preset_pending
     }
 
     /// The gait's state.
@@ -268,6 +316,9 @@ impl Controller {
     }
 
     fn gait_command(&mut self, cmd: GaitCommand, name: &'static str) -> Result<(), Refusal> {
+        if self.faults.state() == FaultState::LinkLost || self.pending_link_lost {
+            return self.refuse("the operator link was lost: reset-fault with the lease first");
+        }
         if self.mode != Mode::Enabled {
             return self.refuse("the drives are not enabled (send enable first)");
         }
@@ -287,6 +338,9 @@ impl Controller {
     /// Applies an operator command (state checks only: ranges were checked by the server).
     pub fn handle(&mut self, cmd: ControlCommand) -> Result<(), Refusal> {
         match cmd {
+            ControlCommand::Enable if self.faults.motion_blocked() || self.pending_link_lost => {
+                self.refuse("clear the fault first (reset-fault)")
+            }
             ControlCommand::Enable => match self.mode {
                 Mode::Disabled => {
                     self.mode = Mode::Enabling { since: self.cycle };
@@ -330,34 +384,35 @@ impl Controller {
             ControlCommand::Turn { angle_rad } => {
                 self.gait_command(GaitCommand::Turn { angle_rad }, "turn")
             }
-            ControlCommand::Stop | ControlCommand::LinkLost => match self.mode {
+            ControlCommand::Stop => match self.mode {
+                // Stopping never needs anything but the drives enabled: it
+                // is accepted even while the link-lost latch blocks motion.
                 Mode::Enabled => match self.gait_state {
                     GaitState::Walking | GaitState::Turning => {
-                        self.gait_command(GaitCommand::Stop, "stop")
+                        match self.gait.command(GaitCommand::Stop) {
+                            Ok(()) => {
+                                self.motion = Some("stop");
+                                Ok(())
+                            }
+                            Err(e) => self.refuse(gait_refusal(&e)),
+                        }
                     }
                     _ => Ok(()),
                 },
                 _ => Ok(()),
             },
-            ControlCommand::Estop => {
-                self.mode = Mode::EStop;
-                self.fault = Some(Fault {
-                    code: 1,
-                    cause: "emergency stop by the operator",
-                    location: None,
-                });
+            // Both become fault events at the start of this cycle (the
+            // loop runs `handle` just before `cycle`), so they are logged.
+            ControlCommand::LinkLost => {
+                self.pending_link_lost = true;
                 Ok(())
             }
-            ControlCommand::ResetFault => match self.mode {
-                Mode::Fault | Mode::EStop => {
-                    self.fault = None;
-                    self.supervisor.release();
-                    self.enablers = [Enabler::new(); AXIS_COUNT];
-                    self.mode = Mode::Enabling { since: self.cycle };
-                    Ok(())
-                }
-                _ => Ok(()),
-            },
+            ControlCommand::Estop => {
+                self.pending_estop = true;
+                self.mode = Mode::EStop;
+                Ok(())
+            }
+            ControlCommand::ResetFault => self.reset_fault(),
             ControlCommand::Calibrate => {
                 if self.mode == Mode::Enabled && self.at_rest() {
                     self.estimation.estimator.start_calibration();
@@ -379,6 +434,8 @@ impl Controller {
         self.deferred_stop && self.mode == Mode::Disabled
     }
 
+    /// A fault the fault machine has no event for (forward kinematics,
+    /// enable timeout): every axis holds and the gait halts.
     fn raise(&mut self, fault: Fault, rec: &mut CycleRecord) {
         if self.fault.is_none() {
             self.fault = Some(fault);
@@ -388,9 +445,115 @@ impl Controller {
                 value: fault.code as f64,
             });
         }
+        self.supervisor.hold_all();
+        self.place_down = [None; LEG_COUNT];
+        if self.gait.halt_external() {
+            self.motion = None;
+            self.gait_state = self.gait.state();
+        }
         if self.mode != Mode::EStop {
             self.mode = Mode::Fault;
         }
+    }
+
+    /// Latches `ev` in the fault machine (with the legs' current phases),
+    /// logs it, and applies the combined reactions: mode, held axes, legs
+    /// to put down, gait halt or stop (docs/safety.md section 2).
+    fn on_fault(&mut self, ev: FaultEvent, rec: &mut CycleRecord) {
+        let classes = self.phases.map(|p| {
+            if p.is_swinging() {
+                LegPhaseClass::Swing
+            } else {
+                LegPhaseClass::Stance
+            }
+        });
+        self.faults.on_event(ev, &classes, self.cycle);
+        rec.push_event(ev.event());
+        if self.fault.is_none() {
+            self.fault = Some(Fault {
+                code: ev.code(),
+                cause: ev.name(),
+                location: match ev {
+                    FaultEvent::DriveFault { axis, .. } => Some(axis),
+                    FaultEvent::Violation(v) => Some(match v.site {
+                        octopus_safety::ViolationSite::Axis(a) => a,
+                        octopus_safety::ViolationSite::Leg(l) => l,
+                    }),
+                    _ => None,
+                },
+            });
+        }
+        let r = *self.faults.reactions();
+        match self.faults.state() {
+            FaultState::EStop => self.mode = Mode::EStop,
+            FaultState::Fault if self.mode != Mode::EStop => self.mode = Mode::Fault,
+            _ => {}
+        }
+        if r.gait == GaitReaction::FinishStepThenStop {
+            self.link_stop_pending = true;
+        }
+        if r.gait == GaitReaction::Halt && self.gait.halt_external() {
+            self.motion = None;
+            self.gait_state = self.gait.state();
+        }
+        self.supervisor.hold_axes(&r.held_axes());
+        for leg in 0..LEG_COUNT {
+            if r.legs[leg] != LegReaction::PlaceDown {
+                self.place_down[leg] = None;
+            } else if self.place_down[leg].is_none() && self.phases[leg].is_swinging() {
+                self.place_down[leg] = Some(self.feet_target_m[leg]);
+            }
+        }
+    }
+
+    /// The operator's `reset-fault`: refused while a cause is still there
+    /// (naming it); otherwise clears the latch and re-enables the drives
+    /// from where they are (a link-lost latch alone only unblocks motion).
+    fn reset_fault(&mut self) -> Result<(), Refusal> {
+        // A drive still in fault is found by the enable sequence, which
+        // pulses fault reset first and names the drive if it stays faulted.
+        let now = Conditions {
+            drive_fault: [false; AXIS_COUNT],
+            bus_ok: self.bus_ok,
+            timing_ok: self.overruns.within_budget(),
+            estop_released: true,
+            // The server accepts reset-fault only from the lease holder.
+            operator_present: true,
+        };
+        if let Err(e) = self.faults.reset(&now) {
+            return self.refuse(match e {
+                ResetRefused::BusStillFailing => "the drive bus is still failing",
+                ResetRefused::TimingStillBad => "the control loop still overruns its budget",
+                ResetRefused::EStopEngaged => "the emergency stop is still engaged",
+                ResetRefused::NoOperator => "no operator holds the motion lease",
+                ResetRefused::DriveStillFaulted { .. } => "a drive still reports a fault",
+            });
+        }
+        self.pending_link_lost = false;
+        self.link_stop_pending = false;
+        self.place_down = [None; LEG_COUNT];
+        match self.mode {
+            Mode::Fault | Mode::EStop => {
+                self.fault = None;
+                self.pending_estop = false;
+                self.supervisor.release();
+                self.enablers = [Enabler::new(); AXIS_COUNT];
+                self.mode = Mode::Enabling { since: self.cycle };
+            }
+            _ => self.fault = None,
+        }
+        Ok(())
+    }
+
+    /// Sets the overrun budget (missed periods; see [`OVERRUN_BUDGET`]).
+    pub fn set_overrun_budget(&mut self, budget: u32) {
+        self.overruns = OverrunMonitor::new(budget, OVERRUN_LEAK_CYCLES);
+    }
+
+    /// Tells the controller how many whole periods the loop woke late
+    /// before the coming cycle (0 normally); feeds the overrun budget.
+    pub fn note_timing(&mut self, missed_periods: u64) {
+        self.missed_periods = missed_periods;
     }
 
     /// Runs one cycle: `feedback` just read (or the bus error), `out` the
@@ -404,21 +567,22 @@ impl Controller {
     ) {
         rec.cycle = self.cycle;
         rec.time_s = self.cycle as f64 * self.dt_s;
-        match bus {
-            Ok(()) => self.bus_failures = 0,
-            Err(_) => {
-                self.bus_failures += 1;
-                if self.bus_failures > BUS_FAULT_BUDGET {
-                    self.raise(
-                        Fault {
-                            code: 20,
-                            cause: "bus_fault",
-                            location: None,
-                        },
-                        rec,
-                    );
-                }
-            }
+        self.bus_ok = bus.is_ok();
+        if let Some(ev) = self.bus_monitor.cycle(self.bus_ok) {
+            self.on_fault(ev, rec);
+        }
+        let missed = self.missed_periods.min(u32::MAX as u64) as u32;
+        self.missed_periods = 0;
+        if let Some(ev) = self.overruns.cycle_missed(missed) {
+            self.on_fault(ev, rec);
+        }
+        if self.pending_estop {
+            self.pending_estop = false;
+            self.on_fault(FaultEvent::EStop, rec);
+        }
+        if self.pending_link_lost {
+            self.pending_link_lost = false;
+            self.on_fault(FaultEvent::LinkLost, rec);
         }
         // 1. Feedback and drive faults.
         let mut lengths = [Vec3::zeros(); LEG_COUNT];
@@ -429,18 +593,22 @@ impl Controller {
             rec.current_a[ax] = fb.current_a;
             rec.status_word[ax] = fb.status_word.0;
             let st = fb.status_word.state();
-            if matches!(st, Cia402State::Fault | Cia402State::FaultReactionActive)
-                && matches!(self.mode, Mode::Enabled)
+            let faulted = matches!(st, Cia402State::Fault | Cia402State::FaultReactionActive);
+            // A drive that faults while it should be following is an event
+            // (once, on the edge); in the enable sequence the enabler resets it.
+            if faulted
+                && !self.drive_faulted[ax]
+                && matches!(self.mode, Mode::Enabled | Mode::Fault)
             {
-                self.raise(
-                    Fault {
-                        code: 10,
-                        cause: "drive_fault",
-                        location: Some(ax as u8),
+                self.on_fault(
+                    FaultEvent::DriveFault {
+                        axis: ax as u8,
+                        error_code: fb.error_code,
                     },
                     rec,
                 );
             }
+            self.drive_faulted[ax] = faulted;
         }
         // 2. Forward kinematics of the measured lengths.
         let fk_ok = match self.body.forward(&lengths, self.seeds.as_ref()) {
@@ -528,6 +696,7 @@ impl Controller {
                     self.mode = Mode::Enabled;
                     self.gait_state = self.gait.state();
                     self.enabled_at = self.cycle;
+                    self.reseed_pending = true;
                     self.contact_preset_pending = true;
                     rec.push_event(EventRecord {
                         leg: 0,
@@ -586,6 +755,21 @@ impl Controller {
                             }
                         }
                     }
+                }
+                if self.link_stop_pending {
+                    // Operator gone: finish the step into full stance, stop.
+                    self.link_stop_pending = false;
+                    if matches!(self.gait_state, GaitState::Walking | GaitState::Turning)
+                        && self.gait.command(GaitCommand::Stop).is_ok()
+                    {
+                        self.motion = Some("stop");
+                    }
+                }
+                if self.reseed_pending && fk_ok {
+                    // The drives may have moved while held, quick-stopped or
+                    // off: the gait goes on from where the feet are.
+                    self.reseed_pending = false;
+                    let _ = self.gait.reseed(&self.feet_m);
                 }
                 if fk_ok {
                     let inputs = GaitInputs {
@@ -651,16 +835,23 @@ impl Controller {
                 }
             }
             Mode::Fault => {
-                // Drives that still run hold their last target; a faulted
-                // drive is in its own fault reaction (brake or free-wheel).
-                control = ControlWord::ENABLE_OPERATION;
-                per_axis_cw = Some(feedback.axes.map(|a| {
-                    if a.status_word.state().power_stage_on() {
-                        ControlWord::ENABLE_OPERATION
-                    } else {
-                        ControlWord::DISABLE_VOLTAGE
+                // Per drive, the fault machine's reaction: held axes keep
+                // their last target (the supervisor brings them to rest), a
+                // quick-stopped drive ramps down on its own, a disabled one
+                // brakes; a faulted drive is in its own fault reaction.
+                let reactions = *self.faults.reactions();
+                per_axis_cw = Some(std::array::from_fn(|ax| match reactions.drives[ax] {
+                    DriveReaction::Run | DriveReaction::Hold => {
+                        if feedback.axes[ax].status_word.state().power_stage_on() {
+                            ControlWord::ENABLE_OPERATION
+                        } else {
+                            ControlWord::DISABLE_VOLTAGE
+                        }
                     }
+                    DriveReaction::QuickStop => ControlWord::QUICK_STOP,
+                    DriveReaction::Disable => ControlWord::DISABLE_VOLTAGE,
                 }));
+                self.place_down_step(&flags, &mut desired, rec);
                 if self.deferred_stop {
                     self.mode = Mode::Disabling;
                 }
@@ -679,32 +870,21 @@ impl Controller {
         // rule latches, holds every axis and faults the controller.
         if matches!(self.mode, Mode::Enabled | Mode::Fault) {
             let forces: [Vec3; LEG_COUNT] = rec.foot_force_n.map(Vec3::from);
-            let sup = self.supervisor.check(&octopus_safety::SupervisorInput {
+            let sup = *self.supervisor.check(&octopus_safety::SupervisorInput {
                 desired_m: &desired,
                 feedback,
                 foot_force_n: &forces,
                 ik_failed,
             });
-            for v in sup.violations() {
-                rec.push_event(v.event());
-            }
-            let latched = sup.latched;
             desired = sup.targets_m;
-            if let Some(v) = latched
-                && self.mode == Mode::Enabled
-            {
-                let location = match v.site {
-                    octopus_safety::ViolationSite::Axis(a) => a,
-                    octopus_safety::ViolationSite::Leg(l) => l,
-                };
-                self.raise(
-                    Fault {
-                        code: 100 + v.rule as u16,
-                        cause: v.rule.name(),
-                        location: Some(location),
-                    },
-                    rec,
-                );
+            // Limit rules only shape; hold and stop rules are fault events
+            // (the supervisor has already latched its hold).
+            for v in sup.violations() {
+                if v.rule.reaction() == octopus_safety::Reaction::Limit {
+                    rec.push_event(v.event());
+                } else {
+                    self.on_fault(FaultEvent::Violation(*v), rec);
+                }
             }
         } else {
             self.supervisor.track(&measured(feedback));
@@ -736,6 +916,51 @@ impl Controller {
         rec.mode = self.mode.code();
         rec.fault = self.fault.map_or(0, |f| f.code);
         self.cycle += 1;
+    }
+
+    /// Lowers each leg being put down after a fault straight down (B −y) at
+    /// [`PLACE_DOWN_SPEED_M_S`] until its detector reports touchdown or the
+    /// foot reaches the bottom of its workspace; then the leg holds.
+    fn place_down_step(
+        &mut self,
+        flags: &[ContactFlags; LEG_COUNT],
+        desired: &mut [f64; AXIS_COUNT],
+        rec: &mut CycleRecord,
+    ) {
+        for leg in 0..LEG_COUNT {
+            let Some(mut foot) = self.place_down[leg] else {
+                continue;
+            };
+            let mut done = flags[leg].ground.then_some("placed_down");
+            if done.is_none() {
+                foot.y -= PLACE_DOWN_SPEED_M_S * self.dt_s;
+                match self
+                    .gait
+                    .workspace()
+                    .lengths(leg, &foot, octopus_gait::HeightLimit::Ignored)
+                {
+                    Some(l) => {
+                        for a in 0..3 {
+                            desired[leg * 3 + a] = l[a];
+                        }
+                        self.feet_target_m[leg] = foot;
+                        self.place_down[leg] = Some(foot);
+                    }
+                    None => done = Some("place_down_no_ground"),
+                }
+            }
+            if let Some(kind) = done {
+                self.place_down[leg] = None;
+                let mut mask = [false; AXIS_COUNT];
+                mask[leg * 3..leg * 3 + 3].fill(true);
+                self.supervisor.hold_axes(&mask);
+                rec.push_event(EventRecord {
+                    leg: leg as u8 + 1,
+                    kind,
+                    value: foot.y,
+                });
+            }
+        }
     }
 
     /// Applies a stored calibration (before the loop starts); refuses one

@@ -68,6 +68,9 @@ pub struct DaemonOptions {
     /// Force-estimator calibration file: loaded at start if it exists,
     /// written when `calibrate` completes (default `<log_dir>/calibration.toml`).
     pub calibration: Option<PathBuf>,
+    /// Missed periods tolerated before `loop_overruns` (see
+    /// [`crate::controller::OVERRUN_BUDGET`]).
+    pub overrun_budget: u32,
 }
 
 /// What a finished run reports.
@@ -195,6 +198,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
     };
     let dt = backend.cycle_period_s();
     let mut controller = Controller::new(&robot, &est_cfg, gait_cfg, dt)?;
+    controller.set_overrun_budget(opts.overrun_budget);
     let cal_path = opts
         .calibration
         .clone()

@@ -91,6 +91,12 @@ struct RunArgs {
     /// Force-estimator calibration file (default: <log-dir>/calibration.toml).
     #[arg(long)]
     calibration: Option<PathBuf>,
+    /// Missed 1 ms periods the loop may accumulate before it faults
+    /// (`loop_overruns`; one leaks out every 10 cycles). 100 = a 100 ms
+    /// stall. Raise it only where timing is not under test (normal priority
+    /// on a shared machine).
+    #[arg(long, default_value_t = octopusd::controller::OVERRUN_BUDGET)]
+    overrun_budget: u32,
 }
 
 impl RunArgs {
@@ -127,6 +133,7 @@ impl RunArgs {
             fast: self.fast,
             shutdown_timeout_s: 120.0,
             calibration: self.calibration.clone(),
+            overrun_budget: self.overrun_budget,
         })
     }
 }

@@ -70,6 +70,7 @@ pub fn spawn(
                 let wake = pacer.wait();
                 let t0 = monotonic_ns();
                 let bus = p.backend.exchange(&commands, &mut feedback);
+                p.controller.note_timing(wake.missed);
                 while let Ok(env) = p.side.commands.pop() {
                     let result = p.controller.handle(env.command);
                     let _ = p.side.acks.push(Ack { id: env.id, result });

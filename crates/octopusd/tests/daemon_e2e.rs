@@ -46,6 +46,11 @@ fn start_in(dir: PathBuf, socket_name: &str, scenario: &str, pacing: &str) -> Da
     cmd.arg("run");
     if pacing == "--fast" {
         cmd.arg("--fast");
+    } else {
+        // At normal priority on a shared 2-core machine the loop can stall
+        // for more than the 100 ms overrun budget; timing is not under test
+        // here (the overrun reaction is tested in tests/fault_matrix.rs).
+        cmd.args(["--overrun-budget", "1000000000"]);
     }
     let child = cmd
         .args(["--rt-priority", "0", "--no-mlock", "--scenario", scenario])

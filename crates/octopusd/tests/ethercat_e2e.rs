@@ -231,8 +231,12 @@ fn link_down_for_a_second_faults_safely_and_recovers_by_reset() {
     // The backend re-initialises once frames flow; the operator clears the fault.
     let t0 = Instant::now();
     loop {
+        // Refused, naming the cause, until the bus exchanges cleanly again.
         let reply = c.call(&Request::ResetFault).unwrap();
-        assert!(reply.ok, "{reply:?}");
+        if !reply.ok {
+            let msg = reply.error.as_ref().map(|e| e.message.as_str()).unwrap_or("");
+            assert!(msg.contains("the drive bus is still failing"), "{reply:?}");
+        }
         std::thread::sleep(Duration::from_millis(500));
         let s = status(&mut c);
         if s["mode"] == "home" && s["fault"].is_null() {
