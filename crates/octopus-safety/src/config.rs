@@ -34,6 +34,9 @@ pub struct SafetyConfig {
     pub max_foot_force_n: f64,
     /// Consecutive cycles of over-force before it counts.
     pub foot_force_cycles: u32,
+    /// Target travel (m) over which a bit-identical position reading counts
+    /// as frozen feedback.
+    pub frozen_feedback_m: f64,
 }
 
 /// Why a safety configuration was refused. Names the file, the key and the rule.
@@ -84,6 +87,9 @@ impl SafetyConfig {
             current_cycles: 100,
             max_foot_force_n: 2.0 * robot.mass.total_mass_kg() * 9.81,
             foot_force_cycles: 20,
+            // 0.5 mm is 11 500 counts of the real encoder (22.9 M counts/m):
+            // an axis that follows cannot read the same value over it.
+            frozen_feedback_m: 0.0005,
         }
     }
 
@@ -112,7 +118,8 @@ impl SafetyConfig {
             current_limit_a,
             current_cycles,
             max_foot_force_n,
-            foot_force_cycles
+            foot_force_cycles,
+            frozen_feedback_m
         );
         c.validate(robot, file)?;
         Ok(c)
@@ -133,6 +140,7 @@ impl SafetyConfig {
             ("following_error_m", self.following_error_m),
             ("current_limit_a", self.current_limit_a),
             ("max_foot_force_n", self.max_foot_force_n),
+            ("frozen_feedback_m", self.frozen_feedback_m),
         ];
         if !(self.stroke_margin_m.is_finite() && self.stroke_margin_m >= 0.0) {
             return Err(bad(
@@ -200,6 +208,7 @@ struct RawConfig {
     current_cycles: Option<u32>,
     max_foot_force_n: Option<f64>,
     foot_force_cycles: Option<u32>,
+    frozen_feedback_m: Option<f64>,
 }
 
 #[cfg(test)]

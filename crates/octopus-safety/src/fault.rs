@@ -245,8 +245,12 @@ impl Reactions {
                         let leg = a as usize / 3;
                         // An unloaded (swing) actuator that is stuck, pushing
                         // or blind is switched off (its brake holds the leg);
-                        // a loaded one keeps holding.
-                        let d = if phases[leg] == LegPhaseClass::Swing {
+                        // a loaded one keeps holding. A drive whose position
+                        // reading is frozen cannot hold: its loops run it away
+                        // whatever the target, so its brake must, loaded or not.
+                        let d = if phases[leg] == LegPhaseClass::Swing
+                            || v.rule == crate::Rule::FrozenFeedback
+                        {
                             D::Disable
                         } else {
                             D::Hold
@@ -856,6 +860,34 @@ mod tests {
             .find(|k| o.cycle(k % 50 == 0).is_some())
             .unwrap();
         assert!((250..=450).contains(&trip), "{trip}");
+    }
+
+    #[test]
+    fn frozen_feedback_brakes_the_drive_even_in_stance() {
+        let v = Violation {
+            rule: Rule::FrozenFeedback,
+            site: ViolationSite::Axis(13),
+            value: 0.0006,
+            limit: 0.0005,
+        };
+        for phases in [ALL_STANCE, T1_SWING] {
+            let r = Reactions::for_event(&FaultEvent::Violation(v), &phases);
+            assert_eq!(r.drives[13], D::Disable, "{phases:?}");
+            assert!(
+                (0..AXES)
+                    .filter(|&a| a != 13)
+                    .all(|a| r.drives[a] == D::Hold),
+                "{r:?}"
+            );
+            assert_eq!(r.gait, GaitReaction::Halt);
+        }
+        // A following error of the same loaded axis only holds it.
+        let fe = Violation {
+            rule: Rule::FollowingError,
+            ..v
+        };
+        let r = Reactions::for_event(&FaultEvent::Violation(fe), &ALL_STANCE);
+        assert_eq!(r.drives[13], D::Hold);
     }
 
     #[test]

@@ -110,6 +110,10 @@ pub struct Supervisor {
     following: [u32; AXES],
     current: [u32; AXES],
     force: [u32; LEGS],
+    /// Per axis: the position read last cycle (NaN: none yet) and the
+    /// target sent when that reading last changed (frozen-feedback rule).
+    seen_position_m: [f64; AXES],
+    target_at_change_m: [f64; AXES],
     /// Per site, the rules active last cycle (bit = `Rule as u16`).
     active: [u16; SITES],
     latched: Option<Violation>,
@@ -156,6 +160,8 @@ impl Supervisor {
             following: [0; AXES],
             current: [0; AXES],
             force: [0; LEGS],
+            seen_position_m: [f64::NAN; AXES],
+            target_at_change_m: [0.0; AXES],
             active: [0; SITES],
             latched: None,
             lagging: [false; AXES],
@@ -213,6 +219,7 @@ impl Supervisor {
         self.following = [0; AXES];
         self.current = [0; AXES];
         self.force = [0; LEGS];
+        self.seen_position_m = [f64::NAN; AXES];
     }
 
     /// Clears a latched hold/stop and every axis hold (after the fault
@@ -225,6 +232,14 @@ impl Supervisor {
         self.following = [0; AXES];
         self.current = [0; AXES];
         self.force = [0; LEGS];
+        self.seen_position_m = [f64::NAN; AXES];
+    }
+
+    /// This cycle's feedback is stale (the bus exchange failed and the last
+    /// good reading is passed again): the frozen-feedback rule re-references
+    /// on the next fresh reading instead of counting the stale ones.
+    pub fn feedback_stale(&mut self) {
+        self.seen_position_m = [f64::NAN; AXES];
     }
 
     /// Holds the axes set in `mask` from the next cycle on, until
@@ -323,6 +338,23 @@ impl Supervisor {
                     cfg.current_limit_a,
                     &mut now,
                 );
+            }
+            // Frozen feedback: the reading has not changed by a single bit
+            // since the target was `target_at_change_m`.
+            if !enabled || fb.position_m != self.seen_position_m[ax] {
+                self.seen_position_m[ax] = fb.position_m;
+                self.target_at_change_m[ax] = self.out.targets_m[ax];
+            } else {
+                let travel = (self.out.targets_m[ax] - self.target_at_change_m[ax]).abs();
+                if travel > cfg.frozen_feedback_m {
+                    self.report(
+                        Rule::FrozenFeedback,
+                        site,
+                        travel,
+                        cfg.frozen_feedback_m,
+                        &mut now,
+                    );
+                }
             }
         }
         for leg in 0..LEGS {
@@ -466,6 +498,9 @@ mod tests {
         for k in 1..=20 {
             v = (k as f64 * 0.005).min(0.1);
             r.desired[4] += v * 0.001;
+            // The drive follows, one cycle behind (a reading that never moved
+            // while the target travels is frozen feedback).
+            r.fb.axes[4].position_m = r.sup.last().targets_m[4];
             let out = r.run();
             assert_eq!(out.verdict, Verdict::Pass, "cycle {k}");
             assert_eq!(out.targets_m[4], r.desired[4]);
@@ -575,6 +610,101 @@ mod tests {
             (Rule::FollowingError, ViolationSite::Axis(10))
         );
         assert!((v.value - 0.006).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_frozen_reading_stops_once_the_target_has_moved_half_a_millimetre() {
+        // Axis 7's target ramps at 50 mm/s (0.05 mm per cycle) while its
+        // reading stays bit-for-bit the same. By hand: the sent target lags
+        // the ramp by the acceleration limit's v²/2a = 0.05²/(2·13.8) m
+        // ≈ 0.09 mm, so after j cycles it has travelled 0.05·j − 0.09 mm,
+        // more than 0.5 mm from j = 12 on; the rule checks the target sent
+        // the cycle before, so it trips on cycle 13.
+        let mut r = Rig::new();
+        let start = r.desired[7];
+        let mut tripped = None;
+        for k in 1..=100 {
+            r.desired[7] = start + 0.00005 * k as f64;
+            let out = r.run();
+            if let Some(v) = out
+                .violations()
+                .iter()
+                .find(|v| v.rule == Rule::FrozenFeedback)
+            {
+                tripped = Some((k, *v));
+                break;
+            }
+        }
+        let (k, v) = tripped.expect("frozen feedback reported");
+        assert_eq!(v.site, ViolationSite::Axis(7));
+        assert_eq!(k, 13, "{v:?}");
+        assert!(v.value > 0.0005 && v.value <= 0.0005 + 0.00005, "{v:?}");
+        assert_eq!(r.sup.latched().unwrap().rule, Rule::FrozenFeedback);
+        assert_eq!(Rule::FrozenFeedback.reaction(), Reaction::Stop);
+    }
+
+    #[test]
+    fn a_reading_that_moves_or_a_still_target_is_not_frozen() {
+        // The reading follows the target (one cycle behind, as a drive does).
+        let mut r = Rig::new();
+        let start = r.desired[7];
+        for k in 1..=1000 {
+            r.fb.axes[7].position_m = r.sup.last().targets_m[7];
+            r.desired[7] = start + 0.00005 * k as f64;
+            assert!(
+                r.run()
+                    .violations()
+                    .iter()
+                    .all(|v| v.rule != Rule::FrozenFeedback),
+                "cycle {k}"
+            );
+        }
+        // Standing under load: the same reading for ever while nothing moves.
+        let mut r = Rig::new();
+        for _ in 0..5000 {
+            assert_eq!(r.run().verdict, Verdict::Pass);
+        }
+        // A disabled drive's reading is not checked.
+        let mut r = Rig::new();
+        r.fb.axes[7].status_word = StatusWord(StatusWord::encode(Cia402State::SwitchOnDisabled));
+        for k in 1..=200 {
+            r.desired[7] = start + 0.00005 * k as f64;
+            assert!(
+                r.run()
+                    .violations()
+                    .iter()
+                    .all(|v| v.rule != Rule::FrozenFeedback)
+            );
+        }
+    }
+
+    #[test]
+    fn stale_feedback_during_a_frame_loss_is_not_frozen_feedback() {
+        // Ten lost frames pass the last good reading again while the target
+        // moves 0.05 mm per cycle (0.5 mm in all): not frozen. After the
+        // loss the count starts from the first fresh reading.
+        let mut r = Rig::new();
+        let start = r.desired[7];
+        for k in 1..=10 {
+            r.sup.feedback_stale();
+            r.desired[7] = start + 0.00005 * k as f64;
+            assert!(
+                r.run()
+                    .violations()
+                    .iter()
+                    .all(|v| v.rule != Rule::FrozenFeedback)
+            );
+        }
+        for k in 11..=19 {
+            r.desired[7] = start + 0.00005 * k as f64;
+            assert!(
+                r.run()
+                    .violations()
+                    .iter()
+                    .all(|v| v.rule != Rule::FrozenFeedback),
+                "cycle {k}"
+            );
+        }
     }
 
     #[test]

@@ -25,6 +25,10 @@ pub enum Rule {
     FootForce,
     /// Inverse kinematics found no solution for a leg's foot target.
     IkFailed,
+    /// The reported position stayed bit-for-bit the same while the target
+    /// moved farther than `frozen_feedback_m`: a frozen encoder or a jammed
+    /// actuator (a real axis that follows shows at least a count of motion).
+    FrozenFeedback,
 }
 
 /// What the supervisor does about a rule.
@@ -52,7 +56,10 @@ impl Rule {
             | Rule::Continuity
             | Rule::FootForce
             | Rule::IkFailed => Reaction::Hold,
-            Rule::NonFiniteFeedback | Rule::FollowingError | Rule::OverCurrent => Reaction::Stop,
+            Rule::NonFiniteFeedback
+            | Rule::FollowingError
+            | Rule::OverCurrent
+            | Rule::FrozenFeedback => Reaction::Stop,
         }
     }
 
@@ -70,6 +77,7 @@ impl Rule {
             Rule::OverCurrent => "over_current",
             Rule::FootForce => "foot_force_limit",
             Rule::IkFailed => "ik_failed",
+            Rule::FrozenFeedback => "frozen_feedback",
         }
     }
 }
