@@ -868,6 +868,10 @@ impl Controller {
         // through it (stroke window, speed and acceleration shaping, jumps,
         // following error, current, foot force, IK failure); a hold or stop
         // rule latches, holds every axis and faults the controller.
+        if !self.bus_ok {
+            // The feedback is the last good reading again.
+            self.supervisor.feedback_stale();
+        }
         if matches!(self.mode, Mode::Enabled | Mode::Fault) {
             let forces: [Vec3; LEG_COUNT] = rec.foot_force_n.map(Vec3::from);
             let sup = *self.supervisor.check(&octopus_safety::SupervisorInput {

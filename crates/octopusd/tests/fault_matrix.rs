@@ -99,6 +99,8 @@ struct Case {
 #[allow(dead_code)]
 struct Outcome {
     cause: Option<&'static str>,
+    /// Cycles (ms) from the injection to the fault.
+    detect_ms: Option<u64>,
     body_drop_m: f64,
     max_rate_m_s: f64,
     gait_end: GaitState,
@@ -269,6 +271,7 @@ fn run_case(c: &Case) -> Outcome {
     }
     let y0 = rig.body_y_m();
     let inject_cycle = rig.cycles;
+    let length_at_injection = rig.sim().ground_truth().actuator_length_m[AXIS];
     match c.inject {
         Inject::Drive(f) => rig.sim().inject_fault(AxisId::from_index(AXIS).unwrap(), f),
         Inject::FrameLoss(n) => rig.frame_loss = n,
@@ -378,37 +381,29 @@ fn run_case(c: &Case) -> Outcome {
     // down from where it is (a halted walk) or is standing (link lost).
     let stuck = matches!(c.inject, Inject::Drive(InjectedFault::StuckEncoder { .. }));
     if stuck {
-        // While frozen, the drive pushed its actuator against a target it
-        // never seemed to reach: in swing the unloaded actuator ran to its
-        // end stop before the fault (ground truth); in stance it pushed the
-        // leg into a pose outside the region the kinematics answer in. A
-        // reset re-enables the drives, and the controller faults again at
-        // once, naming leg 5: nothing moves until the leg is brought back
-        // (docs/safety.md).
-        let length = rig.sim().ground_truth().actuator_length_m[AXIS];
-        if c.when == When::Swing {
-            assert!(length < strokes[AXIS].0 + 0.005, "ran to its end: {length}");
-        }
-        rig.ctl.handle(ControlCommand::ResetFault).unwrap();
-        let y = rig.body_y_m();
-        rig.run_until("the leg-5 fault again", 5000, |r| r.ctl.fault().is_some());
-        let f = rig.ctl.fault().unwrap();
-        assert_eq!(
-            (f.cause, f.location),
-            ("forward_kinematics_failed", Some(4))
+        // With its loops closed on the frozen reading the simulated drive
+        // lets the actuator run away while the target hardly moves: 71 mm in
+        // swing (0.38 s until the target had moved the rule's 0.5 mm), 121 mm
+        // in stance once the body move began (0.7 s), then its brake holds.
+        // Only the drive can see this sooner (docs/fault-matrix.md); this
+        // bound makes a slower detection or a missing brake fail here.
+        let moved = (rig.sim().ground_truth().actuator_length_m[AXIS] - length_at_injection).abs();
+        assert!(
+            moved < 0.15,
+            "the actuator ran {moved} m while its encoder was frozen"
         );
-        for _ in 0..2000 {
-            rig.step();
-        }
-        assert!((rig.body_y_m() - y).abs() < 1e-3, "the body stays");
-    } else if fault.is_some() {
+        eprintln!(
+            "stuck encoder in {:?}: the actuator ran {moved:.4} m",
+            c.when
+        );
+    }
+    if fault.is_some() {
         rig.ctl.handle(ControlCommand::ResetFault).unwrap();
         rig.run_until("re-enabled after reset", 5000, |r| {
             r.ctl.fault().is_none() && r.ctl.settled()
         });
     }
     match rig.ctl.gait_state() {
-        _ if rig.ctl.fault().is_some() => {}
         GaitState::Halted | GaitState::Standing => {
             rig.ctl.handle(ControlCommand::Sit).unwrap();
             rig.run_until("sat down after the fault", 40_000, |r| {
@@ -433,16 +428,9 @@ fn run_case(c: &Case) -> Outcome {
     let summary = writer.join().unwrap().unwrap();
     assert_eq!(summary.cycles, rig.cycles, "every cycle logged");
     assert_eq!((summary.dropped, summary.gaps), (0, 0));
+    let mut detect_ms = None;
     if let Some(cause) = cause {
-        // One dump per fault episode (a stuck encoder faults again after
-        // its reset).
-        let episodes = if stuck { 2 } else { 1 };
-        assert_eq!(
-            summary.flight_dumps.len(),
-            episodes,
-            "{:?}",
-            summary.flight_dumps
-        );
+        assert_eq!(summary.flight_dumps.len(), 1, "{:?}", summary.flight_dumps);
         let dump = octopus_telemetry::read_log(&summary.flight_dumps[0]).unwrap();
         assert_eq!(
             dump.metadata.get("fault_cause").map(String::as_str),
@@ -450,6 +438,7 @@ fn run_case(c: &Case) -> Outcome {
         );
         let at: u64 = dump.metadata["fault_cycle"].parse().unwrap();
         assert!(at >= inject_cycle && at < inject_cycle + after, "{at}");
+        detect_ms = Some(at - inject_cycle);
         // Contiguous, from before the fault to a second after it.
         let cycles: Vec<u64> = dump.cycles.iter().map(|m| m.cycle).collect();
         assert!(cycles.windows(2).all(|w| w[1] == w[0] + 1));
@@ -480,6 +469,7 @@ fn run_case(c: &Case) -> Outcome {
     let _ = std::fs::remove_dir_all(&dir);
     Outcome {
         cause,
+        detect_ms,
         body_drop_m: drop,
         max_rate_m_s: max_rate,
         gait_end,
@@ -537,7 +527,7 @@ fn current_spike() {
 fn stuck_encoder() {
     check(
         Inject::Drive(STUCK),
-        &["following_error", "foot_force_limit", "over_current"],
+        &["frozen_feedback"],
         Mode::Fault,
         DrivesEnd::InjectedOffOthersEnabled,
     );
