@@ -26,6 +26,13 @@
 //! the brakes applied before t = 0, so the robot starts at rest on its feet;
 //! the drives are in "switch on disabled" and hold their brakes until the
 //! controller enables them (CiA 402 shutdown → switch on → enable operation).
+//!
+//! Faults: a scenario's `[[faults]]` (drive fault, current spike, stuck
+//! encoder, frame-loss burst) fire at a time or, with `when = "swing"` /
+//! `"stance"`, on the first cycle from then on in which the leg is in that
+//! phase by the simulator's own ground truth ([`FaultWhen`]), so a test can
+//! hit a gait phase whatever the controller's timing. When each fired is in
+//! [`GroundTruth::fault_firings`].
 #![deny(missing_docs)]
 
 pub mod drive;
@@ -41,8 +48,8 @@ pub use robot::{
     CYCLE_PERIOD_S, GRAVITY_M_S2, STANDING_FEET_BODY_M, SimError, SimRobot, UJOINT_LIMIT_RAD,
 };
 pub use scenario::{
-    BUILTIN_SCENARIOS, ExternalForceEvent, FaultEvent, InitialPose, InitialState, Scenario,
-    ScenarioError,
+    BUILTIN_SCENARIOS, ExternalForceEvent, FaultEvent, FaultWhen, InitialPose, InitialState,
+    MAX_FRAME_LOSS_CYCLES, Scenario, ScenarioError, ScenarioFault,
 };
 pub use terrain::{ContactParameters, Surface, Terrain, TerrainBox};
-pub use truth::{FootTruth, GroundTruth};
+pub use truth::{FaultFiring, FootTruth, GroundTruth, STANCE_LOAD_N, SWING_CLEARANCE_M};

@@ -45,9 +45,9 @@ use octopus_robot::{AXIS_COUNT, AxisId, RobotDescription};
 
 use crate::drive::{AxisConstants, DriveConfig, InjectedFault, SimDrive};
 use crate::linkage::LinkagePoints;
-use crate::scenario::{InitialPose, Scenario};
+use crate::scenario::{FaultEvent, FaultWhen, InitialPose, Scenario, ScenarioFault};
 use crate::terrain::{Anchor, ContactParameters, Terrain, foot_contact};
-use crate::truth::GroundTruth;
+use crate::truth::{FaultFiring, GroundTruth};
 
 type Vec3 = Vector3<f64>;
 type Mat3 = Matrix3<f64>;
@@ -109,6 +109,18 @@ pub enum SimError {
     /// A leg index passed to the API is not 0–5.
     #[error("leg index {0} does not exist (0 to 5)")]
     NoSuchLeg(usize),
+    /// A phase-conditioned fault names no leg whose phase it could watch (a
+    /// frame loss with `when` swing or stance but no leg; the scenario loader
+    /// never produces one, only code building a [`Scenario`] can).
+    #[error("scenario {scenario}: faults[{index}]: when = {when:?} needs a leg to watch")]
+    PhaseFaultWithoutLeg {
+        /// Scenario name.
+        scenario: String,
+        /// Index in [`Scenario::faults`].
+        index: usize,
+        /// The condition.
+        when: FaultWhen,
+    },
 }
 
 /// One leg of the plant: its linkage, where it sits, its limits.
@@ -184,8 +196,14 @@ pub struct SimRobot {
     j_omega_prev: [[Mat3; 2]; 6],
     thigh_history: u8,
     api_force_w: [Vec3; 6],
-    faults: Vec<crate::scenario::FaultEvent>,
-    next_fault: usize,
+    /// The scenario's faults; whether each has fired is in
+    /// `truth.fault_firings` (same index).
+    faults: Vec<FaultEvent>,
+    /// The commands of the last delivered frame (targets in whole counts):
+    /// what the drives keep working on while frames are lost.
+    last_command: [DriveCommand; AXIS_COUNT],
+    /// Cycles of the current frame-loss burst still to come.
+    frame_loss_left: u32,
     external: Vec<crate::scenario::ExternalForceEvent>,
     rng: SplitMix64,
     truth: GroundTruth,
@@ -243,6 +261,15 @@ impl SimRobot {
             reflected_inertia_kg: d.reflected_inertia_kg.max(1e-3),
             counts_per_m: d.counts_per_m,
         };
+        for (index, f) in scenario.faults.iter().enumerate() {
+            if f.when != FaultWhen::Time && f.watched_leg().is_none() {
+                return Err(SimError::PhaseFaultWithoutLeg {
+                    scenario: scenario.name.clone(),
+                    index,
+                    when: f.when,
+                });
+            }
+        }
         let m = &desc.mass;
         let primitives = scenario.terrain.primitive_count();
         let mut robot = SimRobot {
@@ -279,7 +306,8 @@ impl SimRobot {
             thigh_history: 0,
             api_force_w: [Vec3::zeros(); 6],
             faults: scenario.faults.clone(),
-            next_fault: 0,
+            last_command: [DriveCommand::default(); AXIS_COUNT],
+            frame_loss_left: 0,
             external: scenario.external_forces.clone(),
             rng: SplitMix64(scenario.seed ^ 0x6F63_746F_7075_7333),
             truth: GroundTruth::default(),
@@ -307,6 +335,7 @@ impl SimRobot {
         robot.truth.actuator_work_j = [0.0; AXIS_COUNT];
         robot.truth.time_s = 0.0;
         robot.truth.cycle = 0;
+        robot.truth.fault_firings = vec![None; robot.faults.len()];
         Ok(robot)
     }
 
@@ -422,6 +451,57 @@ impl SimRobot {
         self.drives[i].inject(&fault, self.time_s, self.length_m[i]);
     }
 
+    /// Loses the bus frames of the next `cycles` exchanges (a frame-loss
+    /// burst; 0 does nothing, a burst already running is extended if this
+    /// one ends later). During a lost cycle:
+    ///
+    /// - `exchange` returns [`BusError::Timeout`] (no reply within the cycle)
+    ///   and leaves the feedback untouched (the last known values, as the
+    ///   [`DriveBus`] contract says);
+    /// - the drives receive nothing new: each keeps the control word, mode
+    ///   and target of the last delivered frame, so a following drive holds
+    ///   its last target (no interpolation, no feed-forward), as a CSP drive
+    ///   does while its sync frames are missing. The simulated drives have no
+    ///   sync-manager watchdog: they hold for a burst of any length, where a
+    ///   real drive would fault after its watchdog time (typically 100 ms);
+    /// - physics, time and the cycle count run on, and the ground truth is
+    ///   recorded as usual ([`GroundTruth::frame_lost`] is set).
+    ///
+    /// The first delivered frame afterwards is taken as usual: a target that
+    /// moved during the burst arrives as one jump.
+    pub fn lose_frames(&mut self, cycles: u32) {
+        self.frame_loss_left = self.frame_loss_left.max(cycles);
+    }
+
+    /// Fires every scenario fault whose time has come and whose condition
+    /// holds on the truth of the last completed cycle (no allocation: the
+    /// firing slots exist from construction).
+    fn fire_due_faults(&mut self) {
+        for k in 0..self.faults.len() {
+            let f = self.faults[k];
+            if self.truth.fault_firings[k].is_some() || f.at_s > self.time_s + 1e-12 {
+                continue;
+            }
+            let leg = f.watched_leg().map(|l| usize::from(l) - 1);
+            let ready = match f.when {
+                FaultWhen::Time => true,
+                FaultWhen::Swing => leg.is_some_and(|l| self.truth.leg_swinging(l)),
+                FaultWhen::Stance => leg.is_some_and(|l| self.truth.leg_in_stance(l)),
+            };
+            if !ready {
+                continue;
+            }
+            self.truth.fault_firings[k] = Some(FaultFiring {
+                time_s: self.time_s,
+                cycle: self.cycle,
+            });
+            match f.fault {
+                ScenarioFault::Drive { axis, fault } => self.inject_fault(axis, fault),
+                ScenarioFault::FrameLoss { cycles, .. } => self.lose_frames(cycles),
+            }
+        }
+    }
+
     fn external_force(&self, leg: usize, t_s: f64) -> Vec3 {
         let mut f = self.api_force_w[leg];
         for e in &self.external {
@@ -432,21 +512,25 @@ impl SimRobot {
         f
     }
 
-    /// One control cycle with valid commands.
-    fn cycle_once(&mut self, commands: &[DriveCommand; AXIS_COUNT], fb: &mut BusFeedback) {
-        while let Some(f) = self.faults.get(self.next_fault) {
-            if f.at_s > self.time_s + 1e-12 {
-                break;
+    /// One control cycle with valid commands; returns whether its frame was
+    /// delivered (false: lost in a frame-loss burst, see
+    /// [`SimRobot::lose_frames`]; `fb` is then left untouched).
+    fn cycle_once(&mut self, commands: &[DriveCommand; AXIS_COUNT], fb: &mut BusFeedback) -> bool {
+        self.fire_due_faults();
+        let lost = self.frame_loss_left > 0;
+        if lost {
+            self.frame_loss_left -= 1;
+        } else {
+            for (last, cmd) in self.last_command.iter_mut().zip(commands) {
+                *last = *cmd;
+                // The drive receives integer counts.
+                last.target_position_m = (cmd.target_position_m * self.axis.counts_per_m).round()
+                    / self.axis.counts_per_m;
             }
-            let (axis, fault) = (f.axis, f.fault);
-            self.next_fault += 1;
-            self.inject_fault(axis, fault);
         }
-        for (i, cmd) in commands.iter().enumerate() {
-            let mut c = *cmd;
-            // The drive receives integer counts.
-            c.target_position_m =
-                (c.target_position_m * self.axis.counts_per_m).round() / self.axis.counts_per_m;
+        for i in 0..AXIS_COUNT {
+            // Lost frame: the drive works on with the last command it got.
+            let c = self.last_command[i];
             self.drives[i].begin_cycle(
                 &c,
                 self.time_s,
@@ -465,7 +549,9 @@ impl SimRobot {
         self.cycle += 1;
         for i in 0..AXIS_COUNT {
             let noise = self.rng.normal() * self.drive_cfg.current_noise_a;
-            fb.axes[i] = self.drives[i].end_cycle(
+            // The drives supervise and report every cycle; a lost frame's
+            // report never reaches the controller.
+            let drive_fb = self.drives[i].end_cycle(
                 &self.drive_cfg,
                 &self.axis,
                 self.time_s,
@@ -474,9 +560,15 @@ impl SimRobot {
                 self.speed_m_s[i],
                 noise,
             );
+            if !lost {
+                fb.axes[i] = drive_fb;
+            }
         }
         self.truth.time_s = self.time_s;
         self.truth.cycle = self.cycle;
+        self.truth.frame_lost = lost;
+        self.truth.frame_loss_cycles_left = self.frame_loss_left;
+        !lost
     }
 
     /// One physics sub-step of `dt` ending at fraction `frac` of the cycle.
@@ -562,6 +654,7 @@ impl SimRobot {
                 f.on_box_top = contact.box_top;
                 f.on_box_side = contact.box_side;
                 f.sliding = contact.sliding;
+                f.clearance_m = self.terrain.clearance(&foot_w, leg.foot_radius_m);
             }
             *slot = LegWork {
                 q: state.q,
@@ -814,6 +907,11 @@ impl SimRobot {
 impl DriveBus for SimRobot {
     /// Advances the simulation by exactly one control period (1 ms).
     ///
+    /// During a frame-loss burst ([`SimRobot::lose_frames`], scenario kind
+    /// `frame-loss`) the cycle still runs but its frame is lost: returns
+    /// [`BusError::Timeout`], the drives keep their last commands and
+    /// `feedback` keeps its last values.
+    ///
     /// Rejects the whole cycle, without moving anything, if a target is not
     /// finite or does not fit the drives' 32-bit position counts.
     fn exchange(
@@ -831,8 +929,13 @@ impl DriveBus for SimRobot {
                 )));
             }
         }
-        self.cycle_once(commands, feedback);
-        Ok(())
+        if self.cycle_once(commands, feedback) {
+            Ok(())
+        } else {
+            Err(BusError::Timeout {
+                timeout_us: (CYCLE_PERIOD_S * 1e6).round() as u64,
+            })
+        }
     }
 
     fn cycle_period_s(&self) -> f64 {

@@ -97,16 +97,80 @@ pub struct InitialState {
     pub settle_s: f64,
 }
 
-/// A fault injected at a time on one axis.
+/// When a scenario fault fires once its `at_s` has come (TOML key `when`).
+///
+/// The phase conditions are judged on the simulator's own ground truth (the
+/// truth of the last completed cycle), never on the controller's gait state,
+/// so the referee stays independent of what it judges. See
+/// [`crate::GroundTruth::leg_swinging`] and
+/// [`crate::GroundTruth::leg_in_stance`] for the exact rules.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FaultWhen {
+    /// At `at_s` exactly (the first cycle starting at or after it); `"time"`,
+    /// the default.
+    #[default]
+    Time,
+    /// The first cycle from `at_s` on in which the watched leg's foot is in
+    /// the air: no contact force and at least
+    /// [`crate::SWING_CLEARANCE_M`] clear of the terrain; `"swing"`.
+    Swing,
+    /// The first cycle from `at_s` on in which the watched leg's foot carries
+    /// load (at least [`crate::STANCE_LOAD_N`] upward) while at least one
+    /// other foot is in the air, i.e. mid-step, not merely standing;
+    /// `"stance"`.
+    Stance,
+}
+
+/// What a scenario fault does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ScenarioFault {
+    /// A fault of one drive (drive fault, current spike, stuck encoder).
+    Drive {
+        /// Which drive.
+        axis: AxisId,
+        /// What happens to it.
+        fault: InjectedFault,
+    },
+    /// A burst of lost bus frames (`kind = "frame-loss"`): for `cycles`
+    /// consecutive cycles `exchange` returns [`octopus_bus::BusError::Timeout`],
+    /// the drives get no new commands (they keep following their last target)
+    /// and the feedback is not updated, while the physics runs on. See
+    /// [`crate::SimRobot::lose_frames`].
+    FrameLoss {
+        /// How many consecutive cycles lose their frame (≥ 1).
+        cycles: u32,
+        /// The leg (1–6) whose phase `when` watches; frames are lost for the
+        /// whole bus, so it is given only with `when = "swing"`/`"stance"`.
+        leg: Option<u8>,
+    },
+}
+
+/// A fault injected into the simulated robot: from `at_s` on, as soon as
+/// `when` holds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultEvent {
-    /// When (s, simulated time from t = 0).
+    /// Earliest time it may fire (s, simulated time from t = 0).
     pub at_s: f64,
-    /// Which drive.
-    pub axis: AxisId,
+    /// The condition it waits for from `at_s` on.
+    pub when: FaultWhen,
     /// What happens.
-    pub fault: InjectedFault,
+    pub fault: ScenarioFault,
 }
+
+impl FaultEvent {
+    /// The leg (1–6) whose phase [`FaultEvent::when`] watches: the faulted
+    /// drive's leg, or the leg a frame loss names (none for a frame loss at
+    /// a time).
+    pub fn watched_leg(&self) -> Option<u8> {
+        match self.fault {
+            ScenarioFault::Drive { axis, .. } => Some(axis.leg),
+            ScenarioFault::FrameLoss { leg, .. } => leg,
+        }
+    }
+}
+
+/// Longest frame-loss burst a scenario may ask for (cycles): 60 s at 1 kHz.
+pub const MAX_FRAME_LOSS_CYCLES: u32 = 60_000;
 
 /// A known external force on a foot over a time window (e.g. a hanging load).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -140,7 +204,9 @@ pub struct Scenario {
     pub contact: ContactParameters,
     /// Servo tuning and limits.
     pub drives: DriveConfig,
-    /// Injected faults, in time order.
+    /// Injected faults, ordered by `at_s` (ties keep the file's order); the
+    /// simulator reports each one's firing at the same index in
+    /// [`crate::GroundTruth::fault_firings`].
     pub faults: Vec<FaultEvent>,
     /// External foot forces.
     pub external_forces: Vec<ExternalForceEvent>,
@@ -235,8 +301,10 @@ struct RawDrives {
 struct RawFault {
     kind: String,
     at_s: f64,
-    leg: i64,
-    actuator: i64,
+    when: Option<String>,
+    leg: Option<i64>,
+    actuator: Option<i64>,
+    cycles: Option<i64>,
     error_code: Option<i64>,
     amplitude_a: Option<f64>,
     duration_s: Option<f64>,
@@ -584,7 +652,17 @@ impl Validator<'_> {
                 format!("must not be negative (got {})", f.at_s),
             ));
         }
-        let axis = self.axis(key, f.leg, f.actuator)?;
+        let when = match f.when.as_deref() {
+            None | Some("time") => FaultWhen::Time,
+            Some("swing") => FaultWhen::Swing,
+            Some("stance") => FaultWhen::Stance,
+            Some(other) => {
+                return Err(self.err(
+                    format!("{key}.when"),
+                    format!("must be \"time\", \"swing\" or \"stance\" (got {other:?})"),
+                ));
+            }
+        };
         let only = |field: &str, present: bool, kinds: &str| {
             if present {
                 Err(self.err(
@@ -594,6 +672,14 @@ impl Validator<'_> {
             } else {
                 Ok(())
             }
+        };
+        let required = |field: &str, v: Option<i64>| {
+            v.ok_or_else(|| {
+                self.err(
+                    format!("{key}.{field}"),
+                    format!("is required for kind {:?}", f.kind),
+                )
+            })
         };
         let duration = |required: bool| -> Result<f64, ScenarioError> {
             match f.duration_s {
@@ -615,6 +701,18 @@ impl Validator<'_> {
                 }
             }
         };
+        let drive_kinds = "\"drive-fault\", \"current-spike\" or \"stuck-encoder\"";
+        let drive = |fault: InjectedFault| -> Result<ScenarioFault, ScenarioError> {
+            let axis = self.axis(
+                key,
+                required("leg", f.leg)?,
+                required("actuator", f.actuator)?,
+            )?;
+            Ok(ScenarioFault::Drive { axis, fault })
+        };
+        if f.kind != "frame-loss" {
+            only("cycles", f.cycles.is_some(), "\"frame-loss\"")?;
+        }
         let fault = match f.kind.as_str() {
             "drive-fault" => {
                 only("amplitude_a", f.amplitude_a.is_some(), "\"current-spike\"")?;
@@ -630,9 +728,9 @@ impl Validator<'_> {
                         format!("must be a 16-bit CiA 402 error code 0x0001-0xFFFF (got {code})"),
                     ));
                 }
-                InjectedFault::DriveFault {
+                drive(InjectedFault::DriveFault {
                     error_code: code as u16,
-                }
+                })?
             }
             "current-spike" => {
                 only("error_code", f.error_code.is_some(), "\"drive-fault\"")?;
@@ -643,30 +741,75 @@ impl Validator<'_> {
                     )
                 })?;
                 self.finite(&format!("{key}.amplitude_a"), &[a])?;
-                InjectedFault::CurrentSpike {
+                drive(InjectedFault::CurrentSpike {
                     amplitude_a: a,
                     duration_s: duration(true)?,
-                }
+                })?
             }
             "stuck-encoder" => {
                 only("error_code", f.error_code.is_some(), "\"drive-fault\"")?;
                 only("amplitude_a", f.amplitude_a.is_some(), "\"current-spike\"")?;
-                InjectedFault::StuckEncoder {
+                drive(InjectedFault::StuckEncoder {
                     duration_s: duration(false)?,
+                })?
+            }
+            "frame-loss" => {
+                only("error_code", f.error_code.is_some(), "\"drive-fault\"")?;
+                only("amplitude_a", f.amplitude_a.is_some(), "\"current-spike\"")?;
+                only(
+                    "duration_s",
+                    f.duration_s.is_some(),
+                    "\"current-spike\" or \"stuck-encoder\" (a frame loss lasts `cycles`)",
+                )?;
+                only(
+                    "actuator",
+                    f.actuator.is_some(),
+                    &format!("{drive_kinds} (frames are lost for the whole bus)"),
+                )?;
+                let cycles = required("cycles", f.cycles)?;
+                if !(1..=MAX_FRAME_LOSS_CYCLES as i64).contains(&cycles) {
+                    return Err(self.err(
+                        format!("{key}.cycles"),
+                        format!(
+                            "must be between 1 and {MAX_FRAME_LOSS_CYCLES} lost cycles (got {cycles})"
+                        ),
+                    ));
+                }
+                let leg = match (when, f.leg) {
+                    (FaultWhen::Time, Some(_)) => {
+                        return Err(self.err(
+                            format!("{key}.leg"),
+                            "a frame loss hits the whole bus: leg only names the leg whose \
+                             phase when = \"swing\" or \"stance\" watches",
+                        ));
+                    }
+                    (FaultWhen::Time, None) => None,
+                    (_, None) => {
+                        return Err(self.err(
+                            format!("{key}.leg"),
+                            format!(
+                                "is required with when = {:?}: the leg whose phase triggers the frame loss",
+                                f.when.as_deref().unwrap_or_default()
+                            ),
+                        ));
+                    }
+                    (_, Some(leg)) => Some(self.axis(key, leg, 1)?.leg),
+                };
+                ScenarioFault::FrameLoss {
+                    cycles: cycles as u32,
+                    leg,
                 }
             }
             other => {
                 return Err(self.err(
                     format!("{key}.kind"),
-                    format!(
-                        "must be \"drive-fault\", \"current-spike\" or \"stuck-encoder\" (got {other:?})"
-                    ),
+                    format!("must be {drive_kinds} or \"frame-loss\" (got {other:?})"),
                 ));
             }
         };
         Ok(FaultEvent {
             at_s: f.at_s,
-            axis,
+            when,
             fault,
         })
     }

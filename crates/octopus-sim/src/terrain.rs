@@ -153,6 +153,40 @@ impl Terrain {
         })
     }
 
+    /// Gap between a sphere (centre `c`, radius `r`) and the nearest terrain
+    /// surface: ground (or slope) and every box (m); negative when the sphere
+    /// penetrates. Ground truth for tests and phase-triggered faults; the
+    /// contact force does not use it.
+    pub fn clearance(&self, c: &Vec3, r: f64) -> f64 {
+        let (h, n) = self.ground_below(c.x, c.z);
+        let mut gap = (c - Vec3::new(c.x, h, c.z)).dot(&n) - r;
+        for b in &self.boxes {
+            let q = Vec3::new(
+                c.x.clamp(b.min_m.x, b.max_m.x),
+                c.y.clamp(b.min_m.y, b.max_m.y),
+                c.z.clamp(b.min_m.z, b.max_m.z),
+            );
+            let d = (c - q).norm();
+            let d = if d > 0.0 {
+                d
+            } else {
+                // Centre inside the box: minus the distance to the nearest face.
+                -[
+                    c.x - b.min_m.x,
+                    b.max_m.x - c.x,
+                    c.y - b.min_m.y,
+                    b.max_m.y - c.y,
+                    c.z - b.min_m.z,
+                    b.max_m.z - c.z,
+                ]
+                .into_iter()
+                .fold(f64::INFINITY, f64::min)
+            };
+            gap = gap.min(d - r);
+        }
+        gap
+    }
+
     fn surface(k: usize, normal: &Vec3) -> Surface {
         if k == 0 {
             Surface::Ground

@@ -9,6 +9,34 @@ use crate::terrain::Surface;
 
 type Vec3 = Vector3<f64>;
 
+/// A foot counts as in the air (swinging) when the terrain applies no force
+/// to it and its sphere is at least this far from every terrain surface (m).
+/// 10 mm: well above the contact spring's static compression under a leg's
+/// share of the weight (≈ 1 mm), so a foot just unloading or brushing the
+/// ground is not taken for a swing.
+pub const SWING_CLEARANCE_M: f64 = 0.010;
+
+/// A foot counts as loaded (in stance) when the terrain pushes it up (world
+/// +y) with at least this force (N): well above contact noise, well below a
+/// leg's share of the robot's weight (≈ 440 N).
+pub const STANCE_LOAD_N: f64 = 50.0;
+
+/// When a scenario fault fired (see [`crate::FaultEvent`]).
+///
+/// The simulator judges a fault's condition on the truth of the last
+/// completed cycle and, when it holds, applies the fault before the next
+/// cycle runs: `cycle` and `time_s` are that last completed cycle's
+/// [`GroundTruth::cycle`] and [`GroundTruth::time_s`] (the truth the
+/// decision was made on), and the fault acts from cycle `cycle + 1` on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultFiring {
+    /// Simulated time the fault was applied at (s): the end of cycle `cycle`,
+    /// the start of the first cycle it acts in.
+    pub time_s: f64,
+    /// The cycle whose ground truth met the condition.
+    pub cycle: u64,
+}
+
 /// The truth about one foot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FootTruth {
@@ -38,6 +66,23 @@ pub struct FootTruth {
     pub on_box_side: bool,
     /// Some touching pair slides (friction at its Coulomb limit).
     pub sliding: bool,
+    /// Gap between the foot sphere and the nearest terrain surface (ground,
+    /// slope or any box face) (m); negative while the sphere presses in.
+    pub clearance_m: f64,
+}
+
+impl FootTruth {
+    /// The foot is in the air: no contact force at all and at least
+    /// [`SWING_CLEARANCE_M`] clear of the terrain.
+    pub fn is_airborne(&self) -> bool {
+        !self.in_contact && self.clearance_m >= SWING_CLEARANCE_M
+    }
+
+    /// The foot carries load: the terrain pushes it up with at least
+    /// [`STANCE_LOAD_N`].
+    pub fn is_loaded(&self) -> bool {
+        self.contact_force_world_n.y >= STANCE_LOAD_N
+    }
 }
 
 impl Default for FootTruth {
@@ -56,6 +101,7 @@ impl Default for FootTruth {
             on_box_top: false,
             on_box_side: false,
             sliding: false,
+            clearance_m: 0.0,
         }
     }
 }
@@ -92,6 +138,14 @@ pub struct GroundTruth {
     pub motor_current_a: [f64; AXIS_COUNT],
     /// Whether each actuator's brake grips.
     pub braked: [bool; AXIS_COUNT],
+    /// When each scenario fault fired, at the index it has in
+    /// [`crate::Scenario::faults`]; `None` while it has not (yet).
+    pub fault_firings: Vec<Option<FaultFiring>>,
+    /// This cycle's bus frame was lost (an injected frame-loss burst): the
+    /// drives got no new commands and `exchange` returned an error.
+    pub frame_lost: bool,
+    /// Cycles of the current frame-loss burst still to come after this one.
+    pub frame_loss_cycles_left: u32,
 }
 
 impl Default for GroundTruth {
@@ -110,6 +164,9 @@ impl Default for GroundTruth {
             motor_force_n: [0.0; AXIS_COUNT],
             motor_current_a: [0.0; AXIS_COUNT],
             braked: [false; AXIS_COUNT],
+            fault_firings: Vec::new(),
+            frame_lost: false,
+            frame_loss_cycles_left: 0,
         }
     }
 }
@@ -127,6 +184,26 @@ impl GroundTruth {
         self.body_pose
             .rotation
             .inverse_transform_vector(&self.body_angular_velocity_world_rad_s)
+    }
+
+    /// Leg `leg_index` (0–5) is swinging by ground truth: its foot is in the
+    /// air ([`FootTruth::is_airborne`]). The condition of
+    /// [`crate::FaultWhen::Swing`].
+    pub fn leg_swinging(&self, leg_index: usize) -> bool {
+        self.feet.get(leg_index).is_some_and(FootTruth::is_airborne)
+    }
+
+    /// Leg `leg_index` (0–5) is in stance mid-step by ground truth: its foot
+    /// is loaded ([`FootTruth::is_loaded`]) and at least one other foot is in
+    /// the air, so the robot is walking, not merely standing. The condition
+    /// of [`crate::FaultWhen::Stance`].
+    pub fn leg_in_stance(&self, leg_index: usize) -> bool {
+        self.feet.get(leg_index).is_some_and(FootTruth::is_loaded)
+            && self
+                .feet
+                .iter()
+                .enumerate()
+                .any(|(j, f)| j != leg_index && f.is_airborne())
     }
 
     /// Sum of the vertical (world y) contact forces on all feet (N).

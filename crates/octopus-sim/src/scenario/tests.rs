@@ -106,21 +106,27 @@ force_n = [0.0, -490.5, 0.0]
     .unwrap();
     // Sorted by time.
     assert_eq!(s.faults[0].at_s, 1.0);
+    assert_eq!(s.faults[0].when, FaultWhen::Time);
     assert_eq!(
         s.faults[0].fault,
-        InjectedFault::DriveFault { error_code: 0x7500 }
-    );
-    assert_eq!(
-        s.faults[0].axis,
-        AxisId {
-            leg: 5,
-            actuator: 1
+        ScenarioFault::Drive {
+            axis: AxisId {
+                leg: 5,
+                actuator: 1
+            },
+            fault: InjectedFault::DriveFault { error_code: 0x7500 }
         }
     );
     assert_eq!(
         s.faults[2].fault,
-        InjectedFault::StuckEncoder {
-            duration_s: f64::INFINITY
+        ScenarioFault::Drive {
+            axis: AxisId {
+                leg: 2,
+                actuator: 3
+            },
+            fault: InjectedFault::StuckEncoder {
+                duration_s: f64::INFINITY
+            }
         }
     );
     assert_eq!(s.external_forces[0].leg, 3);
@@ -388,4 +394,190 @@ fn rejects_non_finite_external_force() {
         "external_forces[0].force_n",
         "finite",
     );
+}
+
+// ---- phase-conditioned triggers and frame loss ------------------------------
+
+#[test]
+fn phase_triggers_and_frame_loss_parse() {
+    let s = load(&format!(
+        "{MINIMAL}
+[[faults]]
+kind = \"drive-fault\"
+at_s = 1.0
+when = \"swing\"
+leg = 5
+actuator = 1
+[[faults]]
+kind = \"stuck-encoder\"
+at_s = 1.5
+when = \"stance\"
+leg = 2
+actuator = 2
+duration_s = 0.2
+[[faults]]
+kind = \"frame-loss\"
+at_s = 2.0
+cycles = 20
+[[faults]]
+kind = \"frame-loss\"
+at_s = 2.5
+when = \"swing\"
+leg = 4
+cycles = 5
+[[faults]]
+kind = \"current-spike\"
+at_s = 3.0
+when = \"time\"
+leg = 1
+actuator = 3
+amplitude_a = 2.0
+duration_s = 0.01
+"
+    ))
+    .unwrap();
+    let when: Vec<_> = s.faults.iter().map(|f| f.when).collect();
+    assert_eq!(
+        when,
+        [
+            FaultWhen::Swing,
+            FaultWhen::Stance,
+            FaultWhen::Time,
+            FaultWhen::Swing,
+            FaultWhen::Time
+        ]
+    );
+    assert_eq!(
+        s.faults[2].fault,
+        ScenarioFault::FrameLoss {
+            cycles: 20,
+            leg: None
+        }
+    );
+    assert_eq!(s.faults[2].watched_leg(), None);
+    assert_eq!(
+        s.faults[3].fault,
+        ScenarioFault::FrameLoss {
+            cycles: 5,
+            leg: Some(4)
+        }
+    );
+    assert_eq!(s.faults[3].watched_leg(), Some(4));
+    assert_eq!(s.faults[1].watched_leg(), Some(2));
+}
+
+#[test]
+fn rejects_unknown_when() {
+    invalid(
+        "[[faults]]\nkind = \"drive-fault\"\nat_s = 1.0\nwhen = \"flight\"\nleg = 1\nactuator = 1\n",
+        "faults[0].when",
+        "\"time\", \"swing\" or \"stance\" (got \"flight\")",
+    );
+}
+
+#[test]
+fn rejects_zero_lost_cycles() {
+    invalid(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = 0\n",
+        "faults[0].cycles",
+        "between 1 and 60000",
+    );
+}
+
+#[test]
+fn rejects_negative_and_huge_lost_cycles() {
+    invalid(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = -3\n",
+        "faults[0].cycles",
+        "(got -3)",
+    );
+    invalid(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = 60001\n",
+        "faults[0].cycles",
+        "between 1 and 60000",
+    );
+}
+
+#[test]
+fn rejects_frame_loss_without_cycles() {
+    invalid(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\n",
+        "faults[0].cycles",
+        "required for kind \"frame-loss\"",
+    );
+}
+
+#[test]
+fn rejects_cycles_on_a_drive_fault() {
+    invalid(
+        "[[faults]]\nkind = \"drive-fault\"\nat_s = 1.0\nleg = 1\nactuator = 1\ncycles = 3\n",
+        "faults[0].cycles",
+        "only allowed for kind \"frame-loss\"",
+    );
+}
+
+#[test]
+fn rejects_actuator_on_a_frame_loss() {
+    invalid(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = 3\nactuator = 1\n",
+        "faults[0].actuator",
+        "whole bus",
+    );
+}
+
+#[test]
+fn rejects_frame_loss_leg_without_phase() {
+    invalid(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = 3\nleg = 2\n",
+        "faults[0].leg",
+        "whole bus",
+    );
+}
+
+#[test]
+fn rejects_phase_frame_loss_without_leg() {
+    invalid(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = 3\nwhen = \"stance\"\n",
+        "faults[0].leg",
+        "required with when = \"stance\"",
+    );
+}
+
+#[test]
+fn rejects_phase_frame_loss_on_missing_leg() {
+    invalid(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = 3\nwhen = \"swing\"\nleg = 9\n",
+        "faults[0].leg",
+        "1 to 6",
+    );
+}
+
+#[test]
+fn rejects_drive_fault_without_leg_or_actuator() {
+    invalid(
+        "[[faults]]\nkind = \"drive-fault\"\nat_s = 1.0\nactuator = 1\n",
+        "faults[0].leg",
+        "required for kind \"drive-fault\"",
+    );
+    invalid(
+        "[[faults]]\nkind = \"stuck-encoder\"\nat_s = 1.0\nleg = 1\nwhen = \"swing\"\n",
+        "faults[0].actuator",
+        "required for kind \"stuck-encoder\"",
+    );
+}
+
+#[test]
+fn rejects_when_of_the_wrong_type() {
+    parse_error(
+        "[[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = 3\nwhen = 1\n",
+        "when",
+    );
+}
+
+#[test]
+fn fuzz_seed_with_every_fault_kind_loads() {
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/seeds/scenario/phase-faults.toml");
+    let s = Scenario::load(&p).unwrap();
+    assert_eq!(s.faults.len(), 5);
 }
