@@ -1,6 +1,7 @@
 //! `exchange` runs on the controller's real-time thread: it must not
 //! allocate. A counting global allocator proves it over a walk on bricks with
-//! an external force and injected faults active.
+//! an external force, injected faults (timed and phase-triggered) and
+//! frame-loss bursts active.
 
 mod common;
 
@@ -14,6 +15,10 @@ fn exchange_does_not_allocate() {
     let text = format!(
         "{}\n[[faults]]\nkind = \"current-spike\"\nat_s = 0.5\nleg = 1\nactuator = 1\namplitude_a = 1.0\nduration_s = 0.1\n\
          [[faults]]\nkind = \"stuck-encoder\"\nat_s = 0.7\nleg = 2\nactuator = 2\nduration_s = 0.05\n\
+         [[faults]]\nkind = \"drive-fault\"\nat_s = 0.1\nwhen = \"swing\"\nleg = 3\nactuator = 1\n\
+         [[faults]]\nkind = \"current-spike\"\nat_s = 0.2\nwhen = \"stance\"\nleg = 4\nactuator = 3\namplitude_a = 1.0\nduration_s = 0.01\n\
+         [[faults]]\nkind = \"frame-loss\"\nat_s = 0.3\nwhen = \"swing\"\nleg = 5\ncycles = 20\n\
+         [[faults]]\nkind = \"frame-loss\"\nat_s = 1.0\ncycles = 5\n\
          [[external_forces]]\nleg = 3\nfrom_s = 0.2\nforce_n = [0.0, -50.0, 0.0]\n",
         octopus_sim::BUILTIN_SCENARIOS[2].1
     );
@@ -44,11 +49,19 @@ fn exchange_does_not_allocate() {
         (7, 1)
     );
     octopus_testkit::set_counting(true);
+    let mut lost = 0;
     for t in &targets {
         h.targets = *t;
-        h.step(&mut sim);
+        // Lost frames return an error; it must not allocate either.
+        lost += usize::from(h.try_step(&mut sim).is_err());
     }
     octopus_testkit::set_counting(false);
     assert_eq!(octopus_testkit::allocations(), 0);
+    assert_eq!(lost, 25, "both frame-loss bursts ran");
+    assert!(
+        sim.ground_truth().fault_firings.iter().all(Option::is_some),
+        "every fault fired: {:?}",
+        sim.ground_truth().fault_firings
+    );
     assert!(sim.time_s() > 1.4);
 }

@@ -46,6 +46,11 @@ impl Holder {
 
     /// One cycle: control words from the enablers, the held targets.
     pub fn step(&mut self, bus: &mut impl DriveBus) {
+        self.try_step(bus).expect("sim exchange")
+    }
+
+    /// One cycle as [`Holder::step`], returning the bus result (lost frames).
+    pub fn try_step(&mut self, bus: &mut impl DriveBus) -> Result<(), octopus_bus::BusError> {
         let mut cmds = [DriveCommand::default(); AXIS_COUNT];
         for (i, cmd) in cmds.iter_mut().enumerate() {
             let status: StatusWord = self.feedback.axes[i].status_word;
@@ -66,7 +71,6 @@ impl Holder {
             };
         }
         bus.exchange(&cmds, &mut self.feedback)
-            .expect("sim exchange");
     }
 
     pub fn run(&mut self, bus: &mut impl DriveBus, cycles: usize) {
