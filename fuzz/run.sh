@@ -23,7 +23,7 @@ for t in "${targets[@]}"; do
   # Seed with the repository's own well-formed inputs.
   case "$t" in
     robot_description) cp -n ../config/octopus3.toml "corpus/$t/" 2>/dev/null || true ;;
-    scenario) cp -n ../config/scenarios/*.toml "corpus/$t/" 2>/dev/null || true ;;
+    scenario) cp -n ../config/scenarios/*.toml seeds/scenario/*.toml "corpus/$t/" 2>/dev/null || true ;;
   esac
   "${run[@]}" run -O "$t" "corpus/$t" -- -max_total_time="$secs" -rss_limit_mb=2048 -print_final_stats=1
 done
