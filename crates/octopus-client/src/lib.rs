@@ -8,7 +8,9 @@
 mod client;
 mod protocol;
 
-pub use client::{Client, ClientError, DEFAULT_SOCKET};
+pub use client::{
+    Call, Client, ClientError, DEFAULT_SOCKET, LeasedClient, SecretFileError, read_secret_file,
+};
 pub use protocol::{
-    ErrorCode, MAX_REQUEST_BYTES, ProtocolError, Reply, Request, Status, parse_request,
+    ErrorCode, MAX_REQUEST_BYTES, ProtocolError, Reply, Request, Secret, Status, parse_request,
 };

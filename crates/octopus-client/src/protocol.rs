@@ -55,6 +55,56 @@ pub enum Request {
         #[serde(default = "default_decimation")]
         every_cycles: u32,
     },
+    /// Take (or renew) the motion lease for this connection. Only the holder
+    /// may send the commands of [`Request::needs_lease`].
+    Lease,
+    /// The lease holder's deadman heartbeat: renews the lease. Without one
+    /// (or a leased command) within the lease timeout the link counts as
+    /// lost and the robot finishes its step and stops.
+    Heartbeat,
+    /// Give the lease back deliberately: no link-lost event; a walk or turn
+    /// in progress finishes its step and the robot stands.
+    Release,
+    /// Authenticate this connection with the pre-shared key (required first
+    /// on a TCP listener bound to a non-loopback address).
+    Auth {
+        /// The key; redacted in `Debug`.
+        token: Secret,
+    },
+}
+
+/// A secret string (the authentication key): serialized as a plain JSON
+/// string, but never shown by `Debug`, and wiped from memory on drop.
+#[derive(Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Secret(String);
+
+impl Secret {
+    /// Wraps a key.
+    pub fn new(key: impl Into<String>) -> Self {
+        Secret(key.into())
+    }
+
+    /// The key itself (for the one place that checks it).
+    pub fn expose(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Debug for Secret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Secret(<redacted>)")
+    }
+}
+
+impl Drop for Secret {
+    fn drop(&mut self) {
+        let mut bytes = std::mem::take(&mut self.0).into_bytes();
+        for b in bytes.iter_mut() {
+            // SAFETY: `b` is a valid, aligned, exclusive reference into `bytes`.
+            unsafe { std::ptr::write_volatile(b, 0) };
+        }
+    }
 }
 
 fn default_decimation() -> u32 {
@@ -79,7 +129,32 @@ impl Request {
             Request::ResetFault => "reset-fault",
             Request::Calibrate => "calibrate",
             Request::Subscribe { .. } => "subscribe",
+            Request::Lease => "lease",
+            Request::Heartbeat => "heartbeat",
+            Request::Release => "release",
+            Request::Auth { .. } => "auth",
         }
+    }
+
+    /// Whether only the motion-lease holder may send this request: every
+    /// command that moves the robot or changes what it may do next (drive
+    /// power, motion, fault recovery, the force calibration). `stop` and
+    /// `estop` need no lease (stopping must never wait for authority), nor do
+    /// the read-only requests and the lease and authentication requests
+    /// themselves.
+    pub fn needs_lease(&self) -> bool {
+        matches!(
+            self,
+            Request::Enable
+                | Request::Disable
+                | Request::Home
+                | Request::Stand
+                | Request::Sit
+                | Request::Walk { .. }
+                | Request::Turn { .. }
+                | Request::ResetFault
+                | Request::Calibrate
+        )
     }
 
     /// All command names, for help and error messages.
@@ -98,6 +173,10 @@ impl Request {
         "reset-fault",
         "calibrate",
         "subscribe",
+        "lease",
+        "heartbeat",
+        "release",
+        "auth",
     ];
 
     /// Range checks that do not need the robot's state.
@@ -153,8 +232,12 @@ pub enum ErrorCode {
     BadParameter,
     /// The command is not allowed in the daemon's current state.
     WrongState,
-    /// Another client holds the motion lease.
+    /// Another client holds the motion lease (the reply's `data.holder`
+    /// names it).
     NotOwner,
+    /// This connection does not hold the motion lease (send `lease` first),
+    /// or lost it (no heartbeat within the timeout).
+    NoLease,
     /// The request needs authentication.
     Unauthorized,
     /// The daemon could not carry it out.
@@ -339,6 +422,7 @@ mod tests {
             let line = match *name {
                 "walk" => r#"{"cmd":"walk","steps":1}"#.to_string(),
                 "turn" => r#"{"cmd":"turn","angle_deg":10}"#.to_string(),
+                "auth" => r#"{"cmd":"auth","token":"0123456789abcdef"}"#.to_string(),
                 n => format!(r#"{{"cmd":"{n}"}}"#),
             };
             assert_eq!(parse_request(&line).unwrap().name(), *name);
@@ -390,6 +474,64 @@ mod tests {
             "{}",
             e.message
         );
+    }
+
+    #[test]
+    fn lease_requests_parse_and_the_token_is_never_shown() {
+        assert_eq!(parse_request(r#"{"cmd":"lease"}"#), Ok(Request::Lease));
+        assert_eq!(
+            parse_request(r#"{"cmd":"heartbeat"}"#),
+            Ok(Request::Heartbeat)
+        );
+        assert_eq!(parse_request(r#"{"cmd":"release"}"#), Ok(Request::Release));
+        let r = parse_request(r#"{"cmd":"auth","token":"correct horse battery"}"#).unwrap();
+        let Request::Auth { token } = &r else {
+            panic!("{r:?}")
+        };
+        assert_eq!(token.expose(), "correct horse battery");
+        assert!(!format!("{r:?}").contains("horse"), "{r:?}");
+        assert_eq!(code(r#"{"cmd":"auth"}"#), ErrorCode::BadParameter);
+        assert_eq!(code(r#"{"cmd":"auth","token":7}"#), ErrorCode::BadParameter);
+        assert_eq!(code(r#"{"cmd":"lease","for":1}"#), ErrorCode::BadParameter);
+        // Serialized, the token is the plain string the daemon expects.
+        let line = serde_json::to_string(&r).unwrap();
+        assert_eq!(line, r#"{"cmd":"auth","token":"correct horse battery"}"#);
+    }
+
+    #[test]
+    fn stop_estop_and_reads_need_no_lease_motion_does() {
+        for r in [
+            Request::Stop,
+            Request::Estop,
+            Request::Status,
+            Request::Stats,
+            Request::Subscribe { every_cycles: 100 },
+            Request::Lease,
+            Request::Heartbeat,
+            Request::Release,
+            Request::Auth {
+                token: Secret::new("x"),
+            },
+        ] {
+            assert!(!r.needs_lease(), "{}", r.name());
+        }
+        for r in [
+            Request::Enable,
+            Request::Disable,
+            Request::Home,
+            Request::Stand,
+            Request::Sit,
+            Request::Walk {
+                steps: 1,
+                stride_m: None,
+                heading_deg: 0.0,
+            },
+            Request::Turn { angle_deg: 10.0 },
+            Request::ResetFault,
+            Request::Calibrate,
+        ] {
+            assert!(r.needs_lease(), "{}", r.name());
+        }
     }
 
     #[test]
