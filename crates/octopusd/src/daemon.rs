@@ -18,8 +18,9 @@ use crate::backend::Backend;
 use crate::controller::Controller;
 use crate::logging::LogSummary;
 use crate::notify::Notifier;
+use crate::operator::Authority;
 use crate::runloop::{LoopParts, spawn};
-use crate::server::{Shared, bind_tcp, bind_unix, serve_tcp, serve_unix};
+use crate::server::{Shared, bind_tcp, bind_unix, load_token, serve_tcp, serve_unix};
 use crate::{bridge, logging};
 
 /// Which drives to run on.
@@ -57,8 +58,14 @@ pub struct DaemonOptions {
     pub log_name: Option<String>,
     /// Unix socket path.
     pub socket: PathBuf,
-    /// Optional TCP address (loopback only).
+    /// Optional TCP address: loopback, or any other with `auth_token_file`.
     pub tcp: Option<SocketAddr>,
+    /// The pre-shared key for a non-loopback TCP listener (a file only its
+    /// owner may access, at least 16 bytes).
+    pub auth_token_file: Option<PathBuf>,
+    /// The operator lease's timeout (s, wall clock): the holder must
+    /// heartbeat within it, or the link counts as lost.
+    pub lease_timeout_s: f64,
     /// Real-time thread set-up.
     pub rt: RtConfig,
     /// Run the simulation as fast as possible instead of at 1 kHz wall time.
@@ -142,6 +149,15 @@ pub fn utc_stamp() -> String {
 /// Runs the daemon until SIGINT/SIGTERM (or `stop` is set), then shuts down
 /// safely. Prints start-up information and warnings to stderr.
 pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
+    let authority = Authority::new(opts.lease_timeout_s)?;
+    // The key is checked before anything else starts, so that a bad file
+    // never leaves a half-started daemon.
+    let token = opts
+        .auth_token_file
+        .as_deref()
+        .map(load_token)
+        .transpose()?
+        .map(Arc::new);
     let robot = match &opts.config {
         Some(p) => RobotDescription::load(p)?,
         None => RobotDescription::octopus3(),
@@ -233,7 +249,10 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
     let writer = logging::spawn(log_path.clone(), metadata, consumer)?;
 
     let unix = bind_unix(&opts.socket)?;
-    let tcp = opts.tcp.map(bind_tcp).transpose()?;
+    let tcp = opts
+        .tcp
+        .map(|a| bind_tcp(a, token.as_deref()).map(|l| (a, l)))
+        .transpose()?;
     let (ports, side) = bridge::rings();
     let (cmd_tx, cmd_rx) = mpsc::channel();
     let stats = Arc::new(CycleStats::default());
@@ -244,6 +263,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         commands: Mutex::new(cmd_tx),
         stopping: AtomicBool::new(false),
         calibration_file,
+        authority,
     });
     let dma = DmaLatencyGuard::acquire();
     if let Err(e) = &dma {
@@ -283,11 +303,28 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
             .name("octopus-unix".into())
             .spawn(move || serve_unix(unix, s))?;
     }
-    if let Some(l) = tcp {
+    if let Some((addr, l)) = tcp {
         let s = shared.clone();
+        // Loopback stays key-free (like the Unix socket, reachable only from
+        // this machine); any other address needs the key on every connection.
+        let key = token.filter(|_| !addr.ip().is_loopback());
+        eprintln!(
+            "octopusd: listening on TCP {addr}{}",
+            if key.is_some() {
+                " (authentication required)"
+            } else {
+                ""
+            }
+        );
         std::thread::Builder::new()
             .name("octopus-tcp".into())
-            .spawn(move || serve_tcp(l, s))?;
+            .spawn(move || serve_tcp(l, s, key))?;
+    }
+    {
+        let s = shared.clone();
+        std::thread::Builder::new()
+            .name("octopus-deadman".into())
+            .spawn(move || crate::operator::watch(&s.authority, &s.commands, &s.stopping))?;
     }
     let bridge_handle = {
         let s = shared.clone();

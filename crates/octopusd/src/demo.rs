@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use octopus_client::{Client, Reply, Request};
+use octopus_client::{Call, Client, LeasedClient, Reply, Request};
 
 /// Options of `octopusd demo`.
 #[derive(Debug, Clone, Args)]
@@ -80,7 +80,7 @@ fn start_daemon(args: &DemoArgs, log_name: &str) -> Result<Daemon> {
     Ok(d)
 }
 
-fn call(client: &mut Client, req: Request) -> Result<Reply> {
+fn call(client: &mut LeasedClient, req: Request) -> Result<Reply> {
     let name = req.name();
     let r = client.call(&req)?;
     if !r.ok {
@@ -90,13 +90,14 @@ fn call(client: &mut Client, req: Request) -> Result<Reply> {
     Ok(r)
 }
 
-fn status(client: &mut Client) -> Result<serde_json::Value> {
-    Ok(call(client, Request::Status)?.data.unwrap_or_default())
+fn status(client: &mut LeasedClient) -> Result<serde_json::Value> {
+    let r = Call::call(client, &Request::Status)?;
+    Ok(r.data.unwrap_or_default())
 }
 
 /// Polls `status` until `done` says so, printing a progress line now and then.
 fn wait_for(
-    client: &mut Client,
+    client: &mut LeasedClient,
     what: &str,
     timeout_s: f64,
     mut done: impl FnMut(&serde_json::Value) -> bool,
@@ -191,17 +192,30 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     walked
 }
 
-/// The operator's part: enable, stand, walk, wait for the walk to end.
+/// The operator's part: take the motion lease (heartbeats on a helper
+/// thread), enable, stand, walk, wait for the walk to end, release.
 fn drive_the_walk(args: &DemoArgs, socket: &Path) -> Result<()> {
-    let mut client = Client::connect(socket)?;
+    println!("- take the operator lease (heartbeat every timeout/4)");
+    let mut client = Client::connect(socket)?.acquire_lease()?;
+    let walked = walk_with(args, &mut client);
+    if let Some(why) = client.lost() {
+        bail!("the operator lease was lost: {why}");
+    }
+    // On success or failure the lease is given back deliberately: the robot
+    // stands, no link-lost event.
+    client.release()?;
+    walked
+}
+
+fn walk_with(args: &DemoArgs, client: &mut LeasedClient) -> Result<()> {
     println!("- enable the 18 drives (CiA 402)");
-    call(&mut client, Request::Enable)?;
-    wait_for(&mut client, "enable", 10.0, |s| {
+    call(client, Request::Enable)?;
+    wait_for(client, "enable", 10.0, |s| {
         mode_is(s, "home") || mode_is(s, "standing")
     })?;
     println!("- stand up");
-    call(&mut client, Request::Stand)?;
-    wait_for(&mut client, "stand", 60.0, |s| mode_is(s, "standing"))?;
+    call(client, Request::Stand)?;
+    wait_for(client, "stand", 60.0, |s| mode_is(s, "standing"))?;
     println!(
         "- walk {} steps forward onto the bricks{}",
         args.steps,
@@ -210,7 +224,7 @@ fn drive_the_walk(args: &DemoArgs, socket: &Path) -> Result<()> {
             .unwrap_or_default()
     );
     call(
-        &mut client,
+        client,
         Request::Walk {
             steps: args.steps,
             stride_m: args.stride,
@@ -218,8 +232,8 @@ fn drive_the_walk(args: &DemoArgs, socket: &Path) -> Result<()> {
         },
     )?;
     // Let the walk start before waiting for it to end.
-    wait_for(&mut client, "walk", 5.0, |s| !mode_is(s, "standing"))?;
-    let end = wait_for(&mut client, "walk", args.timeout_s, |s| {
+    wait_for(client, "walk", 5.0, |s| !mode_is(s, "standing"))?;
+    let end = wait_for(client, "walk", args.timeout_s, |s| {
         mode_is(s, "standing") || mode_is(s, "halted")
     })?;
     print_progress("done", &end);

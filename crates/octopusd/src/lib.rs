@@ -15,6 +15,7 @@ pub mod demo;
 pub mod link;
 pub mod logging;
 pub mod notify;
+pub mod operator;
 pub mod runloop;
 pub mod server;
 pub mod virtual_bus;

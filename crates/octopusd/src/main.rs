@@ -73,9 +73,19 @@ struct RunArgs {
     /// Unix socket (default /run/octopus/octopusd.sock, or a temp dir without /run access).
     #[arg(long)]
     socket: Option<PathBuf>,
-    /// Also listen on TCP (loopback only), e.g. 127.0.0.1:7878.
+    /// Also listen on TCP, e.g. 127.0.0.1:7878. A non-loopback address
+    /// needs --auth-token-file.
     #[arg(long)]
     tcp: Option<SocketAddr>,
+    /// Pre-shared key for a non-loopback --tcp address: a file of at least
+    /// 16 bytes that only its owner may access (mode 0600 or 0400). Every
+    /// connection on that listener must send it first (`auth`).
+    #[arg(long)]
+    auth_token_file: Option<PathBuf>,
+    /// Operator lease timeout (s, wall clock): the holder must send a
+    /// heartbeat within it, or the robot finishes its step and stops.
+    #[arg(long, default_value_t = octopusd::operator::DEFAULT_LEASE_TIMEOUT_S)]
+    lease_timeout_s: f64,
     /// SCHED_FIFO priority of the control thread (1-99; 0 = normal priority).
     #[arg(long, default_value_t = 80)]
     rt_priority: u8,
@@ -118,6 +128,8 @@ impl RunArgs {
                 .clone()
                 .unwrap_or_else(octopusd::server::default_socket),
             tcp: self.tcp,
+            auth_token_file: self.auth_token_file.clone(),
+            lease_timeout_s: self.lease_timeout_s,
             rt: RtConfig {
                 fifo_priority: (self.rt_priority > 0).then_some(self.rt_priority),
                 cpu: self.cpu,

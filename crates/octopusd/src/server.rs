@@ -1,9 +1,14 @@
-//! The operator interface: a Unix socket (and optionally TCP on loopback)
-//! speaking newline-delimited JSON, one reply per request. Runs on ordinary
-//! threads; it reaches the real-time loop only through the bridge.
+//! The operator interface: a Unix socket (and optionally TCP) speaking
+//! newline-delimited JSON, one reply per request. Runs on ordinary threads;
+//! it reaches the real-time loop only through the bridge.
+//!
+//! Every connection gets a client id; motion commands need the operator
+//! lease ([`crate::operator`]). A TCP listener on a non-loopback address
+//! needs the pre-shared key: each of its connections must send `auth` first.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::os::fd::AsRawFd;
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
@@ -15,9 +20,11 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use octopus_client::{ErrorCode, MAX_REQUEST_BYTES, ProtocolError, Reply, Request, parse_request};
 use octopus_rt::CycleStats;
+use octopus_safety::{AuthToken, ClientId};
 use serde_json::json;
 
 use crate::link::{ControlCommand, Refusal, Snapshot};
+use crate::operator::Authority;
 
 /// A command on its way to the loop, with where to send the answer.
 pub type Pending = (ControlCommand, Sender<Result<(), Refusal>>);
@@ -36,6 +43,46 @@ pub struct Shared {
     pub stopping: AtomicBool,
     /// Where a new calibration is saved, with the config id and robot name it belongs to.
     pub calibration_file: Option<(PathBuf, String, String)>,
+    /// The operator lease and its deadman.
+    pub authority: Authority,
+}
+
+/// One client connection as the server sees it.
+pub struct Conn {
+    /// The client id (what lease refusals name).
+    pub id: ClientId,
+    /// How it reached us (`unix socket, pid P uid U` or `tcp ADDR`).
+    pub peer: String,
+    /// The key it must present first, on a non-loopback TCP listener.
+    pub token: Option<Arc<AuthToken>>,
+}
+
+/// Why the authentication key file was refused (the key itself is never
+/// part of a message).
+#[derive(Debug, thiserror::Error)]
+pub enum TokenFileError {
+    /// Unreadable, group/other-accessible, not a file or not text.
+    #[error("--auth-token-file: {0}")]
+    File(#[from] octopus_client::SecretFileError),
+    /// Too short.
+    #[error("--auth-token-file {path}: {source}")]
+    Token {
+        /// The file.
+        path: PathBuf,
+        /// The rule broken.
+        source: octopus_safety::TokenError,
+    },
+}
+
+/// Loads the pre-shared key: the file must be accessible by its owner only
+/// and hold at least `AuthToken::MIN_BYTES` bytes (surrounding whitespace
+/// removed).
+pub fn load_token(path: &Path) -> Result<AuthToken, TokenFileError> {
+    let key = octopus_client::read_secret_file(path)?;
+    AuthToken::new(key.expose()).map_err(|source| TokenFileError::Token {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Binds the Unix socket at `path` (mode 0660), refusing to steal it from a
@@ -61,16 +108,45 @@ pub fn bind_unix(path: &Path) -> Result<UnixListener> {
     Ok(l)
 }
 
-/// Binds TCP; only loopback addresses are allowed (remote access needs the
-/// authentication of the safety issue, which this build does not offer).
-pub fn bind_tcp(addr: SocketAddr) -> Result<TcpListener> {
-    if !addr.ip().is_loopback() {
+/// Binds TCP. A loopback address needs no key; any other address
+/// (including the unspecified `0.0.0.0`/`::`) is refused unless a key is
+/// configured (`--auth-token-file`), which its connections must then send
+/// first.
+pub fn bind_tcp(addr: SocketAddr, token: Option<&AuthToken>) -> Result<TcpListener> {
+    if !addr.ip().is_loopback() && token.is_none() {
         bail!(
-            "--tcp {addr}: only loopback addresses are allowed; binding another address needs \
-             token authentication, which this build does not provide"
+            "--tcp {addr} is not a loopback address: remote access needs a pre-shared key \
+             (--auth-token-file PATH: at least {} bytes, in a file only its owner may access)",
+            AuthToken::MIN_BYTES
         );
     }
     TcpListener::bind(addr).with_context(|| format!("cannot bind TCP {addr}"))
+}
+
+/// The Unix peer's process and user (SO_PEERCRED), to name a lease holder.
+fn unix_peer(s: &UnixStream) -> String {
+    let mut cred = libc::ucred {
+        pid: 0,
+        uid: 0,
+        gid: 0,
+    };
+    let mut len = std::mem::size_of::<libc::ucred>() as libc::socklen_t;
+    // SAFETY: `cred` and `len` are valid for writes of the sizes passed; the
+    // descriptor belongs to `s`, which outlives the call.
+    let r = unsafe {
+        libc::getsockopt(
+            s.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_PEERCRED,
+            (&mut cred as *mut libc::ucred).cast(),
+            &mut len,
+        )
+    };
+    if r == 0 {
+        format!("unix socket, pid {} uid {}", cred.pid, cred.uid)
+    } else {
+        "unix socket".to_string()
+    }
 }
 
 /// Accepts Unix clients until shutdown, one thread per client.
@@ -81,9 +157,14 @@ pub fn serve_unix(listener: UnixListener, shared: Arc<Shared>) {
             Ok((stream, _)) => {
                 stream.set_nonblocking(false).ok();
                 let shared = shared.clone();
+                let conn = Conn {
+                    id: shared.authority.new_client(),
+                    peer: unix_peer(&stream),
+                    token: None,
+                };
                 std::thread::spawn(move || {
                     if let Ok(w) = stream.try_clone() {
-                        handle(stream, w, &shared);
+                        handle(stream, w, &shared, &conn);
                     }
                 });
             }
@@ -95,17 +176,24 @@ pub fn serve_unix(listener: UnixListener, shared: Arc<Shared>) {
     }
 }
 
-/// Accepts TCP clients until shutdown, one thread per client.
-pub fn serve_tcp(listener: TcpListener, shared: Arc<Shared>) {
+/// Accepts TCP clients until shutdown, one thread per client. With a
+/// `token`, every connection must authenticate before anything else.
+pub fn serve_tcp(listener: TcpListener, shared: Arc<Shared>, token: Option<Arc<AuthToken>>) {
     listener.set_nonblocking(true).ok();
     while !shared.stopping.load(Ordering::Relaxed) {
         match listener.accept() {
-            Ok((stream, _)) => {
+            Ok((stream, peer)) => {
                 stream.set_nonblocking(false).ok();
+                stream.set_nodelay(true).ok();
                 let shared = shared.clone();
+                let conn = Conn {
+                    id: shared.authority.new_client(),
+                    peer: format!("tcp {peer}"),
+                    token: token.clone(),
+                };
                 std::thread::spawn(move || {
                     if let Ok(w) = TcpStream::try_clone(&stream) {
-                        handle(stream, w, &shared);
+                        handle(stream, w, &shared, &conn);
                     }
                 });
             }
@@ -150,8 +238,31 @@ fn read_bounded_line(
 pub const RATE_BURST: u32 = 100;
 /// Sustained requests per second allowed per connection.
 pub const RATE_PER_S: f64 = 200.0;
+/// Requests an unauthenticated connection may send (each refused) before it
+/// is closed. A wrong key closes it at once.
+pub const MAX_UNAUTHENTICATED: u32 = 3;
 
-fn handle(reader: impl Read, mut writer: impl Write, shared: &Shared) {
+/// Tells the lease when a connection ends, however its handler returns.
+struct Hangup<'a> {
+    shared: &'a Shared,
+    id: ClientId,
+}
+
+impl Drop for Hangup<'_> {
+    fn drop(&mut self) {
+        self.shared
+            .authority
+            .disconnected(self.id, &self.shared.commands);
+    }
+}
+
+fn handle(reader: impl Read, mut writer: impl Write, shared: &Shared, conn: &Conn) {
+    let _hangup = Hangup {
+        shared,
+        id: conn.id,
+    };
+    let mut authenticated = conn.token.is_none();
+    let mut unauthenticated = 0u32;
     let mut reader = BufReader::new(reader);
     let mut buf = Vec::with_capacity(512);
     let started = std::time::Instant::now();
@@ -199,14 +310,73 @@ fn handle(reader: impl Read, mut writer: impl Write, shared: &Shared) {
         if text.trim().is_empty() {
             continue;
         }
-        let reply = match parse_request(text) {
+        let parsed = parse_request(text);
+        if !authenticated {
+            match &parsed {
+                Ok(Request::Auth { token }) => {
+                    let key = conn.token.as_ref().expect("a key on this listener");
+                    if key.verify(token.expose()) {
+                        authenticated = true;
+                        let r = Reply::ok("auth", Some(json!({"client": conn.id})));
+                        if writer.write_all(r.to_line().as_bytes()).is_err() {
+                            return;
+                        }
+                        continue;
+                    }
+                    // A wrong key: refuse and close, after a pause that makes
+                    // guessing slow (this connection's own thread only).
+                    eprintln!(
+                        "octopusd: {}: wrong authentication token; connection closed",
+                        conn.peer
+                    );
+                    std::thread::sleep(Duration::from_millis(200));
+                    let e = ProtocolError::new(
+                        ErrorCode::Unauthorized,
+                        "wrong authentication token; closing the connection",
+                    );
+                    let _ = writer.write_all(Reply::err("auth", e).to_line().as_bytes());
+                    return;
+                }
+                other => {
+                    unauthenticated += 1;
+                    let name = other.as_ref().map(|r| r.name()).unwrap_or("");
+                    let last = unauthenticated >= MAX_UNAUTHENTICATED;
+                    let e = ProtocolError::new(
+                        ErrorCode::Unauthorized,
+                        format!(
+                            "this listener requires authentication first: \
+                             {{\"cmd\":\"auth\",\"token\":\"...\"}} (request {unauthenticated} \
+                             of {MAX_UNAUTHENTICATED} allowed before it){}",
+                            if last { "; closing the connection" } else { "" }
+                        ),
+                    );
+                    if writer
+                        .write_all(Reply::err(name, e).to_line().as_bytes())
+                        .is_err()
+                        || last
+                    {
+                        return;
+                    }
+                    continue;
+                }
+            }
+        }
+        let reply = match parsed {
             Err(e) => Reply::err("", e),
+            Ok(Request::Subscribe { .. }) if shared.authority.holds(conn.id) => Reply::err(
+                "subscribe",
+                ProtocolError::new(
+                    ErrorCode::WrongState,
+                    "subscribe refused: this connection holds the motion lease, and a streaming \
+                     connection cannot heartbeat; subscribe on another connection",
+                ),
+            ),
             Ok(Request::Subscribe { every_cycles }) => {
                 let _ = writer.write_all(Reply::ok("subscribe", None).to_line().as_bytes());
                 stream_state(&mut writer, shared, every_cycles);
                 return;
             }
-            Ok(req) => answer(&req, shared),
+            Ok(req) => answer(&req, shared, conn),
         };
         if writer.write_all(reply.to_line().as_bytes()).is_err() {
             return;
@@ -251,6 +421,7 @@ pub fn snapshot_json(s: &Snapshot, shared: &Shared) -> serde_json::Value {
     };
     let mut v = serde_json::to_value(status).expect("status serializes");
     v["force_y_n"] = json!(s.force_y_n);
+    v["lease"] = shared.authority.status_json();
     v["gait_halt"] = json!(s.gait_halt.map(|h| h.to_string()));
     v["calibration"] = json!(match s.calibration {
         crate::link::CalibrationInfo::None => "none".to_string(),
@@ -288,13 +459,52 @@ fn to_command(req: &Request) -> Option<ControlCommand> {
         Request::Estop => ControlCommand::Estop,
         Request::ResetFault => ControlCommand::ResetFault,
         Request::Calibrate => ControlCommand::Calibrate,
-        Request::Status | Request::Stats | Request::Subscribe { .. } => return None,
+        Request::Status
+        | Request::Stats
+        | Request::Subscribe { .. }
+        | Request::Lease
+        | Request::Heartbeat
+        | Request::Release
+        | Request::Auth { .. } => return None,
     })
 }
 
-fn answer(req: &Request, shared: &Shared) -> Reply {
+/// A refusal with optional data (the lease holder).
+fn refused(name: &str, e: crate::operator::LeaseRefusal) -> Reply {
+    let mut r = Reply::err(name, e.error);
+    r.data = e.data;
+    r
+}
+
+fn answer(req: &Request, shared: &Shared, conn: &Conn) -> Reply {
     let name = req.name();
+    let auth = &shared.authority;
     match req {
+        Request::Lease => {
+            return match auth.acquire(conn.id, &conn.peer, &shared.commands) {
+                Ok(data) => Reply::ok(name, Some(data)),
+                Err(e) => refused(name, e),
+            };
+        }
+        Request::Heartbeat => {
+            return match auth.heartbeat(conn.id, &shared.commands) {
+                Ok(()) => Reply::ok(name, None),
+                Err(e) => refused(name, e),
+            };
+        }
+        Request::Release => {
+            return match auth.release(conn.id, &shared.commands) {
+                Ok(()) => Reply::ok(name, None),
+                Err(e) => refused(name, e),
+            };
+        }
+        // Already authenticated, or a listener without a key.
+        Request::Auth { .. } => {
+            return Reply::ok(
+                name,
+                Some(json!({"client": conn.id, "required": conn.token.is_some()})),
+            );
+        }
         Request::Status => {
             let snap = *shared.latest.lock().expect("snapshot lock");
             return Reply::ok(name, Some(snapshot_json(&snap, shared)));
@@ -327,19 +537,28 @@ fn answer(req: &Request, shared: &Shared) -> Reply {
             ProtocolError::new(ErrorCode::Failed, "not a loop command"),
         );
     };
-    let (tx, rx) = mpsc::channel();
-    let sent = shared
-        .commands
-        .lock()
-        .expect("command lock")
-        .send((cmd, tx))
-        .is_ok();
-    if !sent {
+    let rx = if req.needs_lease() {
+        match auth.authorize_and_send(conn.id, name, cmd, &shared.commands) {
+            Ok(rx) => rx,
+            Err(e) => return refused(name, e),
+        }
+    } else {
+        // stop and estop: from any connection, never waiting for authority.
+        let (tx, rx) = mpsc::channel();
+        let sent = shared
+            .commands
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .send((cmd, tx))
+            .is_ok();
+        sent.then_some(rx)
+    };
+    let Some(rx) = rx else {
         return Reply::err(
             name,
             ProtocolError::new(ErrorCode::Failed, "the control loop has stopped"),
         );
-    }
+    };
     match rx.recv_timeout(Duration::from_secs(2)) {
         Ok(Ok(())) => Reply::ok(name, None),
         Ok(Err(r)) => Reply::err(
@@ -397,7 +616,43 @@ mod tests {
 
     #[test]
     fn remote_tcp_is_refused_without_authentication() {
-        let e = bind_tcp("10.1.2.3:7878".parse().unwrap()).unwrap_err();
-        assert!(e.to_string().contains("only loopback"), "{e}");
+        for a in ["10.1.2.3:7878", "0.0.0.0:7878", "[::]:7878"] {
+            let e = bind_tcp(a.parse().unwrap(), None).unwrap_err();
+            assert!(
+                e.to_string().contains("not a loopback address")
+                    && e.to_string().contains("--auth-token-file"),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn token_files_are_checked_and_never_quoted() {
+        let dir = std::env::temp_dir().join(format!("octopusd-token-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("key");
+        std::fs::write(&f, "short-key\n").unwrap();
+        std::fs::set_permissions(&f, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let e = load_token(&f).unwrap_err().to_string();
+        assert!(
+            e.contains(f.to_str().unwrap())
+                && e.contains("at least 16")
+                && !e.contains("short-key"),
+            "{e}"
+        );
+        std::fs::write(&f, "a-long-enough-pre-shared-key\n").unwrap();
+        std::fs::set_permissions(&f, std::fs::Permissions::from_mode(0o640)).unwrap();
+        let e = load_token(&f).unwrap_err().to_string();
+        assert!(
+            e.contains("owner only") && e.contains("--auth-token-file"),
+            "{e}"
+        );
+        std::fs::set_permissions(&f, std::fs::Permissions::from_mode(0o400)).unwrap();
+        assert!(
+            load_token(&f)
+                .unwrap()
+                .verify("a-long-enough-pre-shared-key")
+        );
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

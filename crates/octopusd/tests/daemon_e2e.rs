@@ -1,6 +1,7 @@
 //! End to end: the `octopusd` binary on the simulated robot, driven through
-//! its Unix socket with the client library, stopped by SIGTERM; then the log
-//! is checked cycle by cycle.
+//! its Unix socket with the client library (holding the operator lease, with
+//! its heartbeat thread), stopped by SIGTERM; then the log is checked cycle
+//! by cycle.
 
 use std::io::{Read, Write};
 use std::os::unix::net::UnixStream;
@@ -8,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use octopus_client::{Client, ErrorCode, Request};
+use octopus_client::{Call, Client, ErrorCode, LeasedClient, Request};
 
 struct Daemon {
     child: Child,
@@ -74,13 +75,18 @@ fn start_in(dir: PathBuf, socket_name: &str, scenario: &str, pacing: &str) -> Da
     }
 }
 
-fn status(c: &mut Client) -> serde_json::Value {
+/// A connection holding the motion lease.
+fn leased(d: &Daemon) -> LeasedClient {
+    Client::connect(&d.socket).unwrap().acquire_lease().unwrap()
+}
+
+fn status(c: &mut impl Call) -> serde_json::Value {
     let r = c.call(&Request::Status).unwrap();
     assert!(r.ok);
     r.data.unwrap()
 }
 
-fn wait_mode(c: &mut Client, mode: &str, max_robot_s: f64) -> serde_json::Value {
+fn wait_mode(c: &mut impl Call, mode: &str, max_robot_s: f64) -> serde_json::Value {
     let t0 = status(c)["time_s"].as_f64().unwrap();
     loop {
         let s = status(c);
@@ -96,7 +102,7 @@ fn wait_mode(c: &mut Client, mode: &str, max_robot_s: f64) -> serde_json::Value 
     }
 }
 
-fn ok(c: &mut Client, r: Request) {
+fn ok(c: &mut impl Call, r: Request) {
     let name = r.name();
     let reply = c.call(&r).unwrap();
     assert!(reply.ok, "{name}: {reply:?}");
@@ -125,7 +131,7 @@ fn body(s: &serde_json::Value) -> [f64; 3] {
 #[test]
 fn walk_onto_bricks_through_the_socket_and_log_every_cycle() {
     let mut d = start("walk", "bricks-20cm");
-    let mut c = Client::connect(&d.socket).unwrap();
+    let mut c = leased(&d);
     ok(&mut c, Request::Enable);
     wait_mode(&mut c, "home", 5.0);
     ok(&mut c, Request::Stand);
@@ -144,6 +150,8 @@ fn walk_onto_bricks_through_the_socket_and_log_every_cycle() {
     assert_eq!(status(&mut watcher)["motion"], "walk");
     let end = wait_mode(&mut c, "standing", 600.0);
     assert_eq!(end["steps_done"], 10);
+    assert_eq!(end["lease"]["links_lost"], 0, "heartbeats kept the lease");
+    c.release().unwrap();
     let end_body = body(&end);
     assert!(
         end_body[2] < start_body[2] - 0.5,
@@ -180,7 +188,7 @@ fn walk_onto_bricks_through_the_socket_and_log_every_cycle() {
 #[test]
 fn hostile_requests_get_errors_and_never_move_the_robot() {
     let mut d = start("hostile", "flat");
-    let mut c = Client::connect(&d.socket).unwrap();
+    let mut c = leased(&d);
     // Wrong state: nothing moves while disabled.
     for (req, code) in [
         (Request::Stand, ErrorCode::WrongState),
@@ -265,8 +273,10 @@ fn hostile_requests_get_errors_and_never_move_the_robot() {
         assert!(t0.elapsed() < Duration::from_secs(10), "the loop stopped");
         std::thread::sleep(Duration::from_millis(10));
     }
-    // The daemon still serves a legitimate client.
-    let mut c2 = Client::connect(&d.socket).unwrap();
+    // The daemon still serves a legitimate client (the next operator, once
+    // the first has handed the lease over).
+    c.release().unwrap();
+    let mut c2 = leased(&d);
     ok(&mut c2, Request::Sit);
     wait_mode(&mut c2, "home", 60.0);
     sigterm_and_wait(&mut d);
@@ -295,7 +305,7 @@ fn missing_socket_and_second_daemon_are_clear_errors() {
 #[test]
 fn calibration_is_captured_persisted_and_checked_against_the_config() {
     let mut d = start("calib", "flat");
-    let mut c = Client::connect(&d.socket).unwrap();
+    let mut c = leased(&d);
     ok(&mut c, Request::Enable);
     wait_mode(&mut c, "home", 5.0);
     ok(&mut c, Request::Calibrate);
@@ -320,6 +330,7 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+    c.release().unwrap();
     sigterm_and_wait(&mut d);
     let text = std::fs::read_to_string(&file).unwrap();
     // A restart with the same configuration loads it.
@@ -381,7 +392,7 @@ fn a_drive_fault_in_stance_holds_the_robot_and_dumps_the_flight_recorder() {
     )
     .unwrap();
     let mut d = start_paced("fault", sc.to_str().unwrap(), "--real-time");
-    let mut c = Client::connect(&d.socket).unwrap();
+    let mut c = leased(&d);
     ok(&mut c, Request::Enable);
     wait_mode(&mut c, "home", 5.0);
     let before = body(&status(&mut c));
@@ -417,6 +428,7 @@ fn a_drive_fault_in_stance_holds_the_robot_and_dumps_the_flight_recorder() {
         std::thread::sleep(Duration::from_millis(10));
     }
     wait_mode(&mut c, "home", 10.0);
+    c.release().unwrap();
     let err = sigterm_and_wait(&mut d);
     assert!(err.contains("flight recorder"), "{err}");
     let dump = std::fs::read_dir(&d.dir)

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use octopus_client::{Client, Request};
+use octopus_client::{Call, Client, Request};
 
 struct Veth {
     main: String,
@@ -158,11 +158,16 @@ fn rig(tag: &str, scenario: &str) -> Option<Rig> {
     })
 }
 
-fn status(c: &mut Client) -> serde_json::Value {
+fn status(c: &mut impl Call) -> serde_json::Value {
     c.call(&Request::Status).unwrap().data.unwrap()
 }
 
-fn wait_until(c: &mut Client, what: &str, max_s: f64, done: impl Fn(&serde_json::Value) -> bool) {
+fn wait_until(
+    c: &mut impl Call,
+    what: &str,
+    max_s: f64,
+    done: impl Fn(&serde_json::Value) -> bool,
+) {
     let t0 = Instant::now();
     loop {
         let s = status(c);
@@ -174,7 +179,7 @@ fn wait_until(c: &mut Client, what: &str, max_s: f64, done: impl Fn(&serde_json:
     }
 }
 
-fn ok(c: &mut Client, r: Request) {
+fn ok(c: &mut impl Call, r: Request) {
     let name = r.name();
     let reply = c.call(&r).unwrap();
     assert!(reply.ok, "{name}: {reply:?}");
@@ -185,7 +190,8 @@ fn brick_walk_over_ethercat_on_a_veth_pair() {
     let Some(mut r) = rig("w", "bricks-20cm") else {
         return;
     };
-    let mut c = Client::connect(&r.socket).unwrap();
+    // Motion needs the operator lease (heartbeats on the client's thread).
+    let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
     ok(&mut c, Request::Enable);
     wait_until(&mut c, "enabled", 30.0, |s| s["mode"] == "home");
     ok(&mut c, Request::Stand);
@@ -219,7 +225,8 @@ fn link_down_for_a_second_faults_safely_and_recovers_by_reset() {
     let Some(mut r) = rig("l", "flat") else {
         return;
     };
-    let mut c = Client::connect(&r.socket).unwrap();
+    // Motion needs the operator lease (heartbeats on the client's thread).
+    let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
     ok(&mut c, Request::Enable);
     wait_until(&mut c, "enabled", 30.0, |s| s["mode"] == "home");
     r.veth.set(false);
