@@ -17,6 +17,13 @@ struct Cli {
     /// The daemon's Unix socket (default: $OCTOPUS_SOCKET, /run/octopus/octopusd.sock).
     #[arg(long, global = true)]
     socket: Option<PathBuf>,
+    /// Talk to the daemon over TCP instead of the Unix socket (e.g. 127.0.0.1:7878).
+    #[arg(long, global = true)]
+    tcp: Option<std::net::SocketAddr>,
+    /// The pre-shared key for a daemon's non-loopback TCP listener: a file
+    /// only its owner may access (mode 0600/0400). Sent first (`auth`).
+    #[arg(long, global = true)]
+    token_file: Option<PathBuf>,
     /// Print replies as JSON lines.
     #[arg(long, global = true)]
     json: bool,
@@ -43,11 +50,12 @@ fn main() -> anyhow::Result<()> {
         Command::Kin(args) => kin::run(args, &mut out),
         Command::Export(args) => export::run(args, &mut out),
         Command::Report(args) => report::run(args, &mut out),
-        Command::Op(op) => ops::run(
-            op,
-            &ops::socket_path(cli.socket.as_deref()),
-            cli.json,
-            &mut out,
-        ),
+        Command::Op(op) => {
+            let target = match cli.tcp {
+                Some(addr) => ops::Target::Tcp(addr),
+                None => ops::Target::Unix(ops::socket_path(cli.socket.as_deref())),
+            };
+            ops::run(op, &target, cli.token_file.as_deref(), cli.json, &mut out)
+        }
     }
 }

@@ -1,11 +1,30 @@
 //! `octoctl` commands that talk to the daemon.
+//!
+//! Commands that move the robot or change what it may do (see
+//! `Request::needs_lease`) take the operator lease first, heartbeat while
+//! they run and release it at the end. `stand`, `sit`, `home`, `walk` and
+//! `turn` keep the connection until the motion is done; Ctrl-C sends `stop`
+//! and releases. `stop` and `estop` never need the lease.
 
 use std::io::Write;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::Subcommand;
-use octopus_client::{Client, Reply, Request};
+use octopus_client::{Client, LeasedClient, Reply, Request};
+
+/// Where the daemon listens.
+#[derive(Debug, Clone)]
+pub enum Target {
+    /// Its Unix socket.
+    Unix(PathBuf),
+    /// A TCP address.
+    Tcp(SocketAddr),
+}
 
 /// Commands sent to `octopusd`.
 #[derive(Debug, Subcommand)]
@@ -104,10 +123,41 @@ pub fn socket_path(arg: Option<&Path>) -> PathBuf {
     }
 }
 
+/// Connects (and authenticates with the key of `token_file`, if given).
+fn connect(target: &Target, token_file: Option<&Path>) -> Result<Client> {
+    let mut c = match target {
+        Target::Unix(p) => Client::connect(p)?,
+        Target::Tcp(a) => Client::connect_tcp(*a)?,
+    };
+    if let Some(f) = token_file {
+        let key = octopus_client::read_secret_file(f)?;
+        c.authenticate(key.expose())
+            .with_context(|| format!("authentication with the key of {}", f.display()))?;
+    }
+    Ok(c)
+}
+
+/// Whether the command is a motion the tool waits for.
+fn waits_for_motion(op: &Op) -> bool {
+    matches!(
+        op,
+        Op::Stand | Op::Sit | Op::Home | Op::Walk { .. } | Op::Turn { .. }
+    )
+}
+
 /// Sends the command and prints the answer.
-pub fn run(op: &Op, socket: &Path, json: bool, out: &mut impl Write) -> Result<()> {
-    let mut client = Client::connect(socket)?;
+pub fn run(
+    op: &Op,
+    target: &Target,
+    token_file: Option<&Path>,
+    json: bool,
+    out: &mut impl Write,
+) -> Result<()> {
     let req = op.request();
+    if req.needs_lease() {
+        return run_leased(op, &req, connect(target, token_file)?, json, out);
+    }
+    let mut client = connect(target, token_file)?;
     let reply = client.call(&req)?;
     print_reply(&reply, json, out)?;
     if !reply.ok {
@@ -121,6 +171,92 @@ pub fn run(op: &Op, socket: &Path, json: bool, out: &mut impl Write) -> Result<(
         }
     }
     Ok(())
+}
+
+/// Takes the lease, sends `req`, waits for a motion to end (Ctrl-C: `stop`),
+/// releases.
+fn run_leased(
+    op: &Op,
+    req: &Request,
+    client: Client,
+    json: bool,
+    out: &mut impl Write,
+) -> Result<()> {
+    let interrupted = Arc::new(AtomicBool::new(false));
+    if waits_for_motion(op) {
+        signal_hook::flag::register(signal_hook::consts::SIGINT, interrupted.clone())?;
+    }
+    let mut c = client.acquire_lease()?;
+    let reply = c.call(req)?;
+    print_reply(&reply, json, out)?;
+    if !reply.ok {
+        c.release()?;
+        bail!("{} refused", req.name());
+    }
+    let waited = if waits_for_motion(op) {
+        wait_for_motion(&mut c, req.name(), &interrupted, json, out)
+    } else {
+        Ok(())
+    };
+    if let Some(why) = c.lost() {
+        bail!("the operator lease was lost ({why}); the robot finishes its step and stops");
+    }
+    c.release()?;
+    waited
+}
+
+/// Polls `status` until the motion has ended; on Ctrl-C sends `stop` and
+/// returns an error. Heartbeats run on the lease's own thread meanwhile.
+fn wait_for_motion(
+    c: &mut LeasedClient,
+    name: &str,
+    interrupted: &AtomicBool,
+    json: bool,
+    out: &mut impl Write,
+) -> Result<()> {
+    let status = |c: &mut LeasedClient| -> Result<serde_json::Value> {
+        let r = c.call(&Request::Status)?;
+        Ok(r.data.unwrap_or_default())
+    };
+    let first = status(c)?;
+    let c0 = first["cycle"].as_u64().unwrap_or(0);
+    let mut seen_motion = false;
+    let mut last_print = Instant::now();
+    loop {
+        if interrupted.load(Ordering::Relaxed) {
+            let r = c.call(&Request::Stop)?;
+            print_reply(&r, json, out)?;
+            bail!("{name} interrupted: stop sent (the robot finishes its step and stands)");
+        }
+        if let Some(why) = c.lost() {
+            bail!("{name}: the operator lease was lost: {why}");
+        }
+        let s = status(c)?;
+        let moving = !s["motion"].is_null();
+        seen_motion |= moving;
+        let mode = s["mode"].as_str().unwrap_or("?");
+        // The command is in effect once a snapshot shows its motion, or well
+        // after it was accepted (500 cycles, 0.5 s of robot time).
+        let settled = seen_motion || s["cycle"].as_u64().unwrap_or(0) > c0 + 500;
+        if !s["fault"].is_null() || matches!(mode, "fault" | "estop" | "halted") {
+            print_reply(&Reply::ok("status", Some(s.clone())), json, out)?;
+            bail!("{name} ended in mode {mode}");
+        }
+        if settled && !moving {
+            print_reply(&Reply::ok("status", Some(s)), json, out)?;
+            return Ok(());
+        }
+        if !json && last_print.elapsed() > Duration::from_secs(2) {
+            last_print = Instant::now();
+            writeln!(
+                out,
+                "  {name}: mode {mode}, steps {} (Ctrl-C to stop)",
+                s["steps_done"]
+            )?;
+            out.flush()?;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 fn print_reply(r: &Reply, json: bool, out: &mut impl Write) -> Result<()> {
