@@ -174,20 +174,32 @@ fn walk_a_step(c: &mut impl Call) -> serde_json::Value {
     })
 }
 
-/// Waits (on an observer) for the robot to finish its step and stand.
-fn wait_stopped(obs: &mut impl Call, what: &str) -> serde_json::Value {
+/// Waits (on an observer) for the robot to finish its step into full stance
+/// with no motion left, and checks the walk did not simply run to its end.
+///
+/// After a lost link (`link_lost`) only that is asserted, plus a mode that
+/// is `standing` today; the lead's fault-machine integration will latch a
+/// link-lost state instead (mode/fault naming `link`), which is accepted
+/// too. After a plain stop or a release the robot must be `standing` with
+/// no fault.
+fn wait_stopped(obs: &mut impl Call, what: &str, link_lost: bool) -> serde_json::Value {
     let s = wait(obs, what, 60.0, nothing, |s| {
-        s["mode"] == "standing" && s["motion"].is_null()
+        s["mode"] != "walking"
+            && s["motion"].is_null()
+            && s["legs"].as_array().unwrap().iter().all(|l| l == "stance")
     });
     assert!(
         s["steps_done"].as_u64().unwrap() < 1000,
         "{what}: the walk ran to its end: {s}"
     );
-    assert!(
-        s["legs"].as_array().unwrap().iter().all(|l| l == "stance"),
-        "{what}: not in full stance: {s}"
-    );
-    assert!(s["fault"].is_null(), "{what}: {s}");
+    if link_lost {
+        let latched = s["mode"].as_str().unwrap().contains("link")
+            || s["fault"].as_str().is_some_and(|f| f.contains("link"));
+        assert!(s["mode"] == "standing" || latched, "{what}: {s}");
+    } else {
+        assert_eq!(s["mode"], "standing", "{what}: {s}");
+        assert!(s["fault"].is_null(), "{what}: {s}");
+    }
     s
 }
 
@@ -223,7 +235,7 @@ fn a_second_client_is_read_only_but_may_always_stop() {
     // A walks; B's stop is accepted: the step is finished, the robot stands.
     walk_a_step(&mut a);
     ok(&mut b, Request::Stop);
-    let s = wait_stopped(&mut b, "stop from a non-holder");
+    let s = wait_stopped(&mut b, "stop from a non-holder", false);
     assert_eq!(s["lease"]["links_lost"], 0);
     assert_eq!(s["lease"]["holder"], a.client_id(), "A keeps the lease");
     // B's estop too.
@@ -273,7 +285,7 @@ fn lease_expiry_mid_walk_finishes_the_step_and_stops() {
         s["lease"]["links_lost"] == 1
     });
     assert!(s["lease"]["holder"].is_null(), "{s}");
-    wait_stopped(&mut c, "after the lease expired");
+    wait_stopped(&mut c, "after the lease expired", true);
     // The connection is still open but holds nothing now.
     assert_eq!(refused(&mut c, walk_long()).0, ErrorCode::NoLease);
     assert_eq!(refused(&mut c, Request::Heartbeat).0, ErrorCode::NoLease);
@@ -300,7 +312,7 @@ fn disconnect_mid_walk_finishes_the_step_and_stops() {
         s["lease"]["links_lost"] == 1
     });
     assert!(s["lease"]["holder"].is_null(), "{s}");
-    wait_stopped(&mut obs, "after the holder disconnected");
+    wait_stopped(&mut obs, "after the holder disconnected", true);
     let err = stop(&mut d);
     assert!(err.contains("closed its connection"), "{err}");
 }
@@ -315,7 +327,7 @@ fn a_deliberate_release_is_no_link_loss() {
     // Released mid-walk: the server stops the walk (plain stop) without a
     // link-lost event, and the connection may stay open and silent.
     let mut plain = a.release().unwrap();
-    wait_stopped(&mut obs, "after release");
+    wait_stopped(&mut obs, "after release", false);
     std::thread::sleep(Duration::from_secs(1));
     let s = status(&mut plain);
     assert_eq!(s["lease"]["links_lost"], 0, "{s}");
