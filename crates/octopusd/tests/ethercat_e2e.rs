@@ -241,7 +241,11 @@ fn link_down_for_a_second_faults_safely_and_recovers_by_reset() {
         // Refused, naming the cause, until the bus exchanges cleanly again.
         let reply = c.call(&Request::ResetFault).unwrap();
         if !reply.ok {
-            let msg = reply.error.as_ref().map(|e| e.message.as_str()).unwrap_or("");
+            let msg = reply
+                .error
+                .as_ref()
+                .map(|e| e.message.as_str())
+                .unwrap_or("");
             assert!(msg.contains("the drive bus is still failing"), "{reply:?}");
         }
         std::thread::sleep(Duration::from_millis(500));

@@ -9,11 +9,10 @@
 //! stands in for "a walk still going" (one step is several seconds of robot
 //! time; the whole walk would take far longer than any test).
 //!
-//! What is asserted after a lost link is what the controller shows today: the
-//! gait stops at standing, every leg in stance, no motion, and the lease's
-//! `links_lost` counter. With the lead's fault-machine integration the mode
-//! will become a latched link-lost fault instead of `standing`; the gait and
-//! motion assertions stay.
+//! After a lost link: the gait stops standing, every leg in stance, no
+//! motion, the lease's `links_lost` counter moved by one, and the controller
+//! has latched the `link_lost` fault (its fault machine): motion is refused
+//! until the next lease holder sends `reset-fault`.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{IpAddr, SocketAddr, TcpListener, TcpStream};
@@ -177,11 +176,9 @@ fn walk_a_step(c: &mut impl Call) -> serde_json::Value {
 /// Waits (on an observer) for the robot to finish its step into full stance
 /// with no motion left, and checks the walk did not simply run to its end.
 ///
-/// After a lost link (`link_lost`) only that is asserted, plus a mode that
-/// is `standing` today; the lead's fault-machine integration will latch a
-/// link-lost state instead (mode/fault naming `link`), which is accepted
-/// too. After a plain stop or a release the robot must be `standing` with
-/// no fault.
+/// After a lost link (`link_lost`) the controller has latched the
+/// `link_lost` fault while standing; after a plain stop or a release the
+/// robot must be `standing` with no fault.
 fn wait_stopped(obs: &mut impl Call, what: &str, link_lost: bool) -> serde_json::Value {
     let s = wait(obs, what, 60.0, nothing, |s| {
         s["mode"] != "walking"
@@ -192,12 +189,13 @@ fn wait_stopped(obs: &mut impl Call, what: &str, link_lost: bool) -> serde_json:
         s["steps_done"].as_u64().unwrap() < 1000,
         "{what}: the walk ran to its end: {s}"
     );
+    assert_eq!(s["mode"], "standing", "{what}: {s}");
     if link_lost {
-        let latched = s["mode"].as_str().unwrap().contains("link")
-            || s["fault"].as_str().is_some_and(|f| f.contains("link"));
-        assert!(s["mode"] == "standing" || latched, "{what}: {s}");
+        assert!(
+            s["fault"].as_str().is_some_and(|f| f.contains("link_lost")),
+            "{what}: the link loss is not latched: {s}"
+        );
     } else {
-        assert_eq!(s["mode"], "standing", "{what}: {s}");
         assert!(s["fault"].is_null(), "{what}: {s}");
     }
     s
@@ -292,6 +290,21 @@ fn lease_expiry_mid_walk_finishes_the_step_and_stops() {
     // Exactly one event.
     std::thread::sleep(Duration::from_millis(500));
     assert_eq!(status(&mut c)["lease"]["links_lost"], 1);
+    // Recovery: a new lease, then motion is still refused by the latch
+    // until reset-fault, which the holder may send.
+    let mut c = Client::connect(&d.socket).unwrap().acquire_lease().unwrap();
+    assert_eq!(refused(&mut c, walk_long()).0, ErrorCode::WrongState);
+    ok(&mut c, Request::ResetFault);
+    wait(&mut c, "reset", 10.0, nothing, |s| s["fault"].is_null());
+    ok(
+        &mut c,
+        Request::Walk {
+            steps: 1,
+            stride_m: None,
+            heading_deg: 0.0,
+        },
+    );
+    c.release().unwrap();
     let err = stop(&mut d);
     assert!(
         err.contains("operator link lost") && err.contains("sent no heartbeat within 0.3 s"),
