@@ -24,7 +24,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use octopus_bus::cia402::{Cia402State, StatusWord};
-use octopus_bus::{AXIS_COUNT, BusError, BusFeedback, DriveCommand};
+use octopus_bus::{AXIS_COUNT, BusFeedback, DriveCommand};
 use octopus_gait::GaitState;
 use octopus_robot::{AxisId, RobotDescription};
 use octopus_sim::{InjectedFault, Scenario, SimRobot};
@@ -121,12 +121,8 @@ struct Rig {
     backend: Backend,
     fb: BusFeedback,
     cmds: [DriveCommand; AXIS_COUNT],
-    /// Commands the drives last received.
-    delivered: [DriveCommand; AXIS_COUNT],
     tx: Option<TelemetryProducer>,
     last: CycleRecord,
-    /// Remaining cycles of frame loss.
-    frame_loss: u32,
     cycles: u64,
 }
 
@@ -151,10 +147,8 @@ impl Rig {
                 backend: Backend::Sim(Box::new(sim)),
                 fb: BusFeedback::default(),
                 cmds: [DriveCommand::default(); AXIS_COUNT],
-                delivered: [DriveCommand::default(); AXIS_COUNT],
                 tx: Some(tx),
                 last: CycleRecord::default(),
-                frame_loss: 0,
                 cycles: 0,
             },
             writer,
@@ -168,21 +162,9 @@ impl Rig {
         }
     }
 
-    /// One loop cycle as `runloop` runs it: exchange, control, log. During a
-    /// frame loss the drives get nothing new (they keep their last target,
-    /// as CSP drives do) and the controller sees a timed-out exchange with
-    /// the feedback of the last good one.
+    /// One loop cycle as `runloop` runs it: exchange, control, log.
     fn step(&mut self) {
-        let bus = if self.frame_loss > 0 {
-            self.frame_loss -= 1;
-            let mut lost = BusFeedback::default();
-            let delivered = self.delivered;
-            let _ = self.backend.exchange(&delivered, &mut lost);
-            Err(BusError::Timeout { timeout_us: 500 })
-        } else {
-            self.delivered = self.cmds;
-            self.backend.exchange(&self.cmds, &mut self.fb)
-        };
+        let bus = self.backend.exchange(&self.cmds, &mut self.fb);
         let mut rec = CycleRecord {
             truth: self.backend.truth(),
             ..Default::default()
@@ -274,7 +256,9 @@ fn run_case(c: &Case) -> Outcome {
     let length_at_injection = rig.sim().ground_truth().actuator_length_m[AXIS];
     match c.inject {
         Inject::Drive(f) => rig.sim().inject_fault(AxisId::from_index(AXIS).unwrap(), f),
-        Inject::FrameLoss(n) => rig.frame_loss = n,
+        // The simulator loses the frames: its drives keep their last target
+        // (as CSP drives do), the exchange times out, the feedback is stale.
+        Inject::FrameLoss(n) => rig.sim().lose_frames(n),
         Inject::Stall(missed) => rig.ctl.note_timing(missed),
         Inject::LinkLost => rig.ctl.handle(ControlCommand::LinkLost).unwrap(),
         Inject::EStop => rig.ctl.handle(ControlCommand::Estop).unwrap(),
