@@ -74,3 +74,65 @@ fn ten_thousand_walking_cycles_allocate_nothing() {
     assert!(ctl.fault().is_none(), "{:?}", ctl.fault());
     assert_eq!(allocations, 0, "allocations on the real-time path");
 }
+
+#[test]
+fn a_fault_episode_allocates_nothing() {
+    // A stance drive fault mid-walk (fault machine, held axes, swing legs
+    // put down), frame losses into a bus fault, reset-fault and the
+    // re-enable: all inside the counted region.
+    let robot = RobotDescription::octopus3();
+    let mut sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
+    let mut ctl = Controller::new(
+        &robot,
+        &octopusd::daemon::estimation_config(None).unwrap(),
+        octopusd::daemon::gait_config(None).unwrap(),
+        sim.cycle_period_s(),
+    )
+    .unwrap();
+    let (mut tx, mut rx) = octopus_telemetry::channel(64);
+    let mut fb = BusFeedback::default();
+    let mut cmds = [DriveCommand::default(); AXIS_COUNT];
+    let mut step = |ctl: &mut Controller, sim: &mut SimRobot| {
+        let bus = sim.exchange(&cmds, &mut fb);
+        let mut rec = CycleRecord::default();
+        ctl.cycle(&fb, bus.as_ref().map(|_| ()), &mut cmds, &mut rec);
+        tx.push(rec);
+        while rx.pop().is_some() {}
+    };
+    ctl.handle(ControlCommand::Enable).unwrap();
+    while !ctl.settled() {
+        step(&mut ctl, &mut sim);
+    }
+    ctl.handle(ControlCommand::Stand).unwrap();
+    while ctl.gait_state() != GaitState::Standing {
+        step(&mut ctl, &mut sim);
+    }
+    ctl.handle(ControlCommand::Walk {
+        steps: 4,
+        stride_m: None,
+        heading_rad: 0.0,
+    })
+    .unwrap();
+    for _ in 0..2000 {
+        step(&mut ctl, &mut sim);
+    }
+    let axis = octopus_robot::AxisId::from_index(13).unwrap();
+    let fault = octopus_sim::InjectedFault::DriveFault { error_code: 0x7500 };
+    let ((), allocations) = octopus_testkit::count_allocations(|| {
+        sim.inject_fault(axis, fault);
+        for _ in 0..3000 {
+            step(&mut ctl, &mut sim);
+        }
+        sim.lose_frames(50);
+        for _ in 0..100 {
+            step(&mut ctl, &mut sim);
+        }
+        ctl.handle(ControlCommand::ResetFault).unwrap();
+        for _ in 0..1000 {
+            step(&mut ctl, &mut sim);
+        }
+    });
+    assert_eq!(ctl.fault().map(|f| f.cause), None, "recovered");
+    assert_eq!(ctl.gait_state(), GaitState::Halted);
+    assert_eq!(allocations, 0, "allocations on the real-time path");
+}
