@@ -383,56 +383,68 @@ fn calibration_is_captured_persisted_and_checked_against_the_config() {
 }
 
 #[test]
-fn a_drive_fault_in_stance_holds_the_robot_and_dumps_the_flight_recorder() {
-    // A scenario file: flat ground, leg 5 actuator 1 faults at t = 10 s. The
-    // daemon runs at 1 kHz wall time here, so the fault comes after this test
-    // has enabled the drives however fast the machine is.
+fn a_drive_fault_in_stance_mid_walk_puts_the_swing_legs_down_and_dumps_the_flight_recorder() {
+    // A scenario file: flat ground, leg 5 actuator 1 faults the first time
+    // the simulator's ground truth shows leg 5 carrying load while another
+    // foot is in the air (mid-step), once the walk is under way.
     let dir = std::env::temp_dir().join(format!("octopusd-e2e-faultsc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let sc = dir.join("fault.toml");
     std::fs::write(
         &sc,
         "name = \"flat-drive-fault\"\nseed = 1\n[[faults]]\nkind = \"drive-fault\"\n\
-         at_s = 10.0\nleg = 5\nactuator = 1\nerror_code = 0xFF00\n",
+         at_s = 0.0\nwhen = \"stance\"\nleg = 5\nactuator = 1\nerror_code = 0xFF00\n",
     )
     .unwrap();
-    let mut d = start_paced("fault", sc.to_str().unwrap(), "--real-time");
+    let mut d = start("fault", sc.to_str().unwrap());
     let mut c = leased(&d);
     ok(&mut c, Request::Enable);
     wait_mode(&mut c, "home", 5.0);
+    ok(&mut c, Request::Stand);
+    wait_mode(&mut c, "standing", 60.0);
     let before = body(&status(&mut c));
-    // Wait for the fault (robot time 10 s).
+    ok(
+        &mut c,
+        Request::Walk {
+            steps: 4,
+            stride_m: None,
+            heading_deg: 0.0,
+        },
+    );
     let t0 = Instant::now();
     let s = loop {
         let s = status(&mut c);
         if !s["fault"].is_null() {
             break s;
         }
-        assert!(t0.elapsed() < Duration::from_secs(30), "no fault: {s}");
+        assert!(t0.elapsed() < Duration::from_secs(60), "no fault: {s}");
         std::thread::sleep(Duration::from_millis(10));
     };
     assert_eq!(s["mode"], "fault");
-    assert!(s["fault"].as_str().unwrap().contains("drive_fault"), "{s}");
-    // Motion is refused; the robot stands on its other 17 drives and the brake.
+    let cause = s["fault"].as_str().unwrap();
+    assert!(cause.contains("drive_fault") && cause.contains("12"), "{s}");
+    // Motion is refused; the swinging legs come down, then every leg
+    // holds and the body stays up (robot time goes on in --fast mode).
     assert!(!c.call(&Request::Stand).unwrap().ok);
-    std::thread::sleep(Duration::from_millis(300));
-    let held = body(&status(&mut c));
-    assert!(
-        (held[1] - before[1]).abs() < 0.02,
-        "body dropped: {before:?} -> {held:?}"
-    );
-    // The injected fault clears at once, so reset-fault recovers (the next
-    // snapshots, 20 cycles apart, show the fault gone).
-    ok(&mut c, Request::ResetFault);
-    let t0 = Instant::now();
-    while !status(&mut c)["fault"].is_null() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "reset-fault did not clear it"
-        );
+    let t_fault = s["time_s"].as_f64().unwrap();
+    let held = loop {
+        let s = status(&mut c);
+        if s["time_s"].as_f64().unwrap() > t_fault + 3.0 {
+            break s;
+        }
         std::thread::sleep(Duration::from_millis(10));
-    }
-    wait_mode(&mut c, "home", 10.0);
+    };
+    let b = body(&held);
+    assert!(
+        (b[1] - before[1]).abs() < 0.02,
+        "body dropped: {before:?} -> {b:?}"
+    );
+    // The injected fault clears at once, so reset-fault recovers; the walk
+    // stays halted (no stale plan resumes) and the way on is sit.
+    ok(&mut c, Request::ResetFault);
+    wait_mode(&mut c, "halted", 10.0);
+    ok(&mut c, Request::Sit);
+    wait_mode(&mut c, "home", 60.0);
     c.release().unwrap();
     let err = sigterm_and_wait(&mut d);
     assert!(err.contains("flight recorder"), "{err}");
