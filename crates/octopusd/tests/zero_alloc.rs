@@ -10,11 +10,16 @@ use octopus_telemetry::CycleRecord;
 use octopusd::controller::Controller;
 use octopusd::link::ControlCommand;
 
-#[test]
-fn ten_thousand_walking_cycles_allocate_nothing() {
+/// The controller and the simulated robot on flat ground, and one loop
+/// cycle as `runloop` runs it (exchange, control, telemetry push and drain).
+fn rig() -> (
+    Controller,
+    SimRobot,
+    impl FnMut(&mut Controller, &mut SimRobot),
+) {
     let robot = RobotDescription::octopus3();
-    let mut sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
-    let mut ctl = Controller::new(
+    let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
+    let ctl = Controller::new(
         &robot,
         &octopusd::daemon::estimation_config(None).unwrap(),
         octopusd::daemon::gait_config(None).unwrap(),
@@ -24,13 +29,19 @@ fn ten_thousand_walking_cycles_allocate_nothing() {
     let (mut tx, mut rx) = octopus_telemetry::channel(64);
     let mut fb = BusFeedback::default();
     let mut cmds = [DriveCommand::default(); AXIS_COUNT];
-    let mut step = |ctl: &mut Controller, sim: &mut SimRobot| {
+    let step = move |ctl: &mut Controller, sim: &mut SimRobot| {
         let bus = sim.exchange(&cmds, &mut fb);
         let mut rec = CycleRecord::default();
         ctl.cycle(&fb, bus.as_ref().map(|_| ()), &mut cmds, &mut rec);
         tx.push(rec);
         while rx.pop().is_some() {}
     };
+    (ctl, sim, step)
+}
+
+#[test]
+fn ten_thousand_walking_cycles_allocate_nothing() {
+    let (mut ctl, mut sim, mut step) = rig();
     ctl.handle(ControlCommand::Enable).unwrap();
     for _ in 0..500 {
         step(&mut ctl, &mut sim);
@@ -80,25 +91,7 @@ fn a_fault_episode_allocates_nothing() {
     // A stance drive fault mid-walk (fault machine, held axes, swing legs
     // put down), frame losses into a bus fault, reset-fault and the
     // re-enable: all inside the counted region.
-    let robot = RobotDescription::octopus3();
-    let mut sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
-    let mut ctl = Controller::new(
-        &robot,
-        &octopusd::daemon::estimation_config(None).unwrap(),
-        octopusd::daemon::gait_config(None).unwrap(),
-        sim.cycle_period_s(),
-    )
-    .unwrap();
-    let (mut tx, mut rx) = octopus_telemetry::channel(64);
-    let mut fb = BusFeedback::default();
-    let mut cmds = [DriveCommand::default(); AXIS_COUNT];
-    let mut step = |ctl: &mut Controller, sim: &mut SimRobot| {
-        let bus = sim.exchange(&cmds, &mut fb);
-        let mut rec = CycleRecord::default();
-        ctl.cycle(&fb, bus.as_ref().map(|_| ()), &mut cmds, &mut rec);
-        tx.push(rec);
-        while rx.pop().is_some() {}
-    };
+    let (mut ctl, mut sim, mut step) = rig();
     ctl.handle(ControlCommand::Enable).unwrap();
     while !ctl.settled() {
         step(&mut ctl, &mut sim);
