@@ -88,7 +88,9 @@ fn own_transport(bencher: divan::Bencher) {
     bench_transport(bencher, "o", EthercatBus::open);
 }
 
-/// ethercrab's bundled `tx_rx_task` (baseline).
+/// ethercrab's bundled `tx_rx_task` (baseline; needs the `ethercrab-task`
+/// feature).
+#[cfg(feature = "ethercrab-task")]
 #[divan::bench(sample_count = 200, sample_size = 10)]
 fn ethercrab_tx_rx_task(bencher: divan::Bencher) {
     bench_transport(bencher, "e", EthercatBus::open_with_ethercrab_task);

@@ -5,6 +5,7 @@
 
 use crate::config::{EthercatConfig, PdoEntry};
 use crate::error::EthercatError;
+use crate::executor::block_on;
 use crate::image::ImageLayout;
 use crate::links::{EmulatedLink, LinkFaults, RawSocketLink};
 use crate::transport::{Link, Transport, TransportCounts};
@@ -20,6 +21,13 @@ use octopus_bus::{
 use octopus_ecat_emu::Segment;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// The MainDevice's notion of time for DC set-up (ns): CLOCK_MONOTONIC, as
+/// ethercrab's own `std::ethercat_now` on Unix (which needs its `std`
+/// feature), so DC system time counts with the host's monotonic clock.
+fn ethercat_now() -> u64 {
+    crate::executor::monotonic_ns()
+}
 
 /// Most SubDevices a segment may have (18 drives plus room to detect extras).
 pub const MAX_SUBDEVICES: usize = 32;
@@ -52,6 +60,7 @@ enum TransportKind {
     Own(Transport),
     /// ethercrab's bundled `tx_rx_task`, for comparison benchmarks only: it
     /// ends for good on a send error or a late reply (ethercrab issue 293).
+    #[cfg(feature = "ethercrab-task")]
     Ethercrab(std::thread::JoinHandle<()>),
 }
 
@@ -59,6 +68,7 @@ impl TransportKind {
     fn stats(&self) -> TransportCounts {
         match self {
             TransportKind::Own(t) => t.stats(),
+            #[cfg(feature = "ethercrab-task")]
             TransportKind::Ethercrab(_) => TransportCounts::default(),
         }
     }
@@ -66,6 +76,7 @@ impl TransportKind {
     fn link_up(&self) -> bool {
         match self {
             TransportKind::Own(t) => t.link_up(),
+            #[cfg(feature = "ethercrab-task")]
             TransportKind::Ethercrab(h) => !h.is_finished(),
         }
     }
@@ -174,7 +185,10 @@ impl EthercatBus {
 
     /// Like [`open`](Self::open) but with ethercrab's bundled
     /// `tx_rx_task` moving the frames: only to compare the two transports
-    /// in benchmarks. It does not survive link faults.
+    /// in benchmarks. It does not survive link faults, and it needs the
+    /// `ethercrab-task` feature (ethercrab's `std`), with which ethercrab's
+    /// timers are async-io's and the loop allocates.
+    #[cfg(feature = "ethercrab-task")]
     pub fn open_with_ethercrab_task(
         config: EthercatConfig,
         desc: &octopus_robot::RobotDescription,
@@ -323,10 +337,9 @@ impl EthercatBus {
     fn bring_up(&mut self) -> Result<(), EthercatError> {
         self.group = None;
         let md = self.maindevice;
-        let mut group: Group<PreOp, NoDc> = async_io::block_on(
-            md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now),
-        )
-        .map_err(bus_err("init (INIT -> PRE-OP)"))?;
+        let mut group: Group<PreOp, NoDc> =
+            block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now))
+                .map_err(bus_err("init (INIT -> PRE-OP)"))?;
         self.check_drive_map(&group)?;
         let use_dc = self.config.dc_sync0;
         let mut any_dc = false;
@@ -341,8 +354,8 @@ impl EthercatBus {
         for k in 0..AXIS_COUNT {
             self.configure_pdos(&group, k, any_dc)?;
         }
-        let group = async_io::block_on(group.into_pre_op_pdi(md))
-            .map_err(bus_err("process data configuration"))?;
+        let group =
+            block_on(group.into_pre_op_pdi(md)).map_err(bus_err("process data configuration"))?;
         for k in 0..AXIS_COUNT {
             let (axis, position) = self.slot(k);
             let sd = group
@@ -366,7 +379,7 @@ impl EthercatBus {
         }
         let period = Duration::from_secs_f64(self.config.cycle_period_s);
         let running = if any_dc {
-            let g = async_io::block_on(group.configure_dc_sync(
+            let g = block_on(group.configure_dc_sync(
                 md,
                 DcConfiguration {
                     start_delay: Duration::from_millis(100),
@@ -375,13 +388,12 @@ impl EthercatBus {
                 },
             ))
             .map_err(bus_err("DC SYNC0 configuration"))?;
-            let g = async_io::block_on(g.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
-            let g = async_io::block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
+            let g = block_on(g.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
+            let g = block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
             RunningGroup::Dc(g)
         } else {
-            let g =
-                async_io::block_on(group.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
-            let g = async_io::block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
+            let g = block_on(group.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
+            let g = block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
             RunningGroup::NoDc(g)
         };
         self.group = Some(running);
@@ -463,7 +475,7 @@ impl EthercatBus {
         };
         macro_rules! w {
             ($index:expr, $sub:expr, $v:expr) => {
-                async_io::block_on(sd.sdo_write($index, $sub, $v)).map_err(sdo_err($index, $sub))?
+                block_on(sd.sdo_write($index, $sub, $v)).map_err(sdo_err($index, $sub))?
             };
         }
         let map = |assign: u16, pdo: u16, entries: &[PdoEntry]| -> Result<(), EthercatError> {
@@ -479,7 +491,7 @@ impl EthercatBus {
         };
         // SM watchdog: divider 2498 gives 100 µs ticks (25 MHz / 2500).
         let reg = |r: u16, v: u16| {
-            async_io::block_on(sd.register_write(r, v))
+            block_on(sd.register_write(r, v))
                 .map(|_| ())
                 .map_err(|e| EthercatError::Bus {
                     during: format!("{axis} (bus position {position}) watchdog set-up"),
@@ -506,7 +518,7 @@ impl EthercatBus {
             .group
             .as_ref()
             .ok_or(ethercrab::error::Error::Internal)?;
-        with_group!(g, g => async_io::block_on(g.tx_rx(md)))
+        with_group!(g, g => block_on(g.tx_rx(md)))
     }
 
     fn wait_all_op(&mut self) -> Result<(), EthercatError> {
@@ -574,7 +586,7 @@ impl EthercatBus {
         let md = self.maindevice;
         with_group!(g, g => {
             let sd = g.subdevice(md, position as usize).map_err(bus_err("drive lookup"))?;
-            async_io::block_on(sd.sdo_read::<[u8; N]>(index, sub)).map_err(|e| EthercatError::Sdo {
+            block_on(sd.sdo_read::<[u8; N]>(index, sub)).map_err(|e| EthercatError::Sdo {
                 axis,
                 position,
                 action: "read",
@@ -621,8 +633,8 @@ impl EthercatBus {
         with_group!(g, g => {
             let sd = g.subdevice(md, position as usize).map_err(bus_err("drive lookup"))?;
             match value {
-                Some(v) => async_io::block_on(sd.sdo_write(index, sub, v)).map(|_| None).map_err(err),
-                None => async_io::block_on(sd.sdo_read::<u32>(index, sub)).map(Some).map_err(err),
+                Some(v) => block_on(sd.sdo_write(index, sub, v)).map(|_| None).map_err(err),
+                None => block_on(sd.sdo_read::<u32>(index, sub)).map(Some).map_err(err),
             }
         })
     }
@@ -769,13 +781,13 @@ impl EthercatBus {
         for d in &self.config.drives {
             with_group!(g, g => {
                 let sd = g.subdevice(md, d.position as usize).map_err(bus_err("drive lookup"))?;
-                let status: u16 = async_io::block_on(sd.register_read(0x0130u16)).map_err(bus_err("AL status read"))?;
+                let status: u16 = block_on(sd.register_read(0x0130u16)).map_err(bus_err("AL status read"))?;
                 if status & 0x0F != OP_STATE || status & 0x10 != 0 {
                     // ethercrab's group transitions do not set the
                     // acknowledge bit: write it ourselves, then ask for OP.
                     let current = status & 0x0F;
-                    async_io::block_on(sd.register_write(0x0120u16, current | 0x10)).map_err(bus_err("AL acknowledge"))?;
-                    async_io::block_on(sd.register_write(0x0120u16, OP_STATE)).map_err(bus_err("AL request OP"))?;
+                    block_on(sd.register_write(0x0120u16, current | 0x10)).map_err(bus_err("AL acknowledge"))?;
+                    block_on(sd.register_write(0x0120u16, OP_STATE)).map_err(bus_err("AL request OP"))?;
                     acked += 1;
                 }
             });
@@ -791,8 +803,8 @@ impl EthercatBus {
         };
         with_group!(g, g => {
             let Ok(sd) = g.subdevice(md, position as usize) else { return (0, 0) };
-            let s: u16 = async_io::block_on(sd.register_read(0x0130u16)).unwrap_or(0);
-            let c: u16 = async_io::block_on(sd.register_read(0x0134u16)).unwrap_or(0);
+            let s: u16 = block_on(sd.register_read(0x0130u16)).unwrap_or(0);
+            let c: u16 = block_on(sd.register_read(0x0134u16)).unwrap_or(0);
             (s, c)
         })
     }

@@ -7,6 +7,7 @@
 mod backend;
 pub mod config;
 mod error;
+mod executor;
 mod image;
 pub mod links;
 pub mod transport;

@@ -99,7 +99,10 @@ fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
 
 /// ethercrab issue 293, over a real interface: one reply arriving after the
 /// PDU timeout ends ethercrab's bundled `tx_rx_task` for good, while our
-/// transport refuses the stale reply and keeps the bus running.
+/// transport refuses the stale reply and keeps the bus running. Needs the
+/// `ethercrab-task` feature (`cargo test --release -p octopus-ethercat
+/// --features ethercrab-task --test veth`).
+#[cfg(feature = "ethercrab-task")]
 #[test]
 fn a_late_reply_ends_ethercrabs_task_but_not_ours() {
     let _serial = serial();
