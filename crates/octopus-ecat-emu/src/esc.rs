@@ -395,6 +395,23 @@ impl EscDevice {
         );
     }
 
+    /// Where `now_ns` falls in this device's SYNC0 cycle: system time since
+    /// the last SYNC0 pulse (ns), from the start time (0x0990) and cycle
+    /// time (0x09A0) the MainDevice wrote; None while cyclic operation with
+    /// SYNC0 (0x0981 bits 0 and 1) is off.
+    pub fn sync0_phase_ns(&self, now_ns: u64, position: usize) -> Option<u64> {
+        if self.mem[reg::DC_SYNC_ACTIVE as usize] & 0x03 != 0x03 {
+            return None;
+        }
+        let cycle = get_u32(&self.mem, reg::DC_SYNC0_CYCLE) as i128;
+        if cycle == 0 {
+            return None;
+        }
+        let start = get_u64(&self.mem, reg::DC_SYNC_START) as i128;
+        let t = self.system_time(now_ns, position) as i128;
+        Some((t - start).rem_euclid(cycle) as u64)
+    }
+
     /// Local time of this device at `now_ns` for `position`.
     pub fn local_time_at(&self, now_ns: u64, position: usize) -> u64 {
         self.local_time(now_ns, position)

@@ -81,6 +81,8 @@ pub mod reg {
     pub const DC_SYSTEM_TIME_DIFF: u16 = 0x092C;
     /// DC sync activation.
     pub const DC_SYNC_ACTIVE: u16 = 0x0981;
+    /// DC start time of cyclic operation (first SYNC0 pulse, system time).
+    pub const DC_SYNC_START: u16 = 0x0990;
     /// DC SYNC0 cycle time.
     pub const DC_SYNC0_CYCLE: u16 = 0x09A0;
 }

@@ -67,6 +67,12 @@ pub struct Segment {
     commands: [DriveCommand; AXIS_COUNT],
     feedback: BusFeedback,
     stats: SegmentStats,
+    /// How much faster the devices' clocks run than the time passed in
+    /// (parts per billion).
+    clock_rate_offset_ppb: i64,
+    /// SYNC0 phase of the reference clock when the last process-data
+    /// datagram passed it.
+    last_pdi_sync0_phase_ns: Option<u64>,
 }
 
 impl std::fmt::Debug for Segment {
@@ -101,6 +107,8 @@ impl Segment {
             commands,
             feedback,
             stats: SegmentStats::default(),
+            clock_rate_offset_ppb: 0,
+            last_pdi_sync0_phase_ns: None,
         };
         s.apply_feedback();
         s
@@ -153,8 +161,39 @@ impl Segment {
         &self.commands
     }
 
-    /// Runs the time-driven parts (watchdogs) without a frame.
+    /// Makes every device's clock run `ppb` parts per billion faster than
+    /// the time given to [`process_frame`](Self::process_frame) (negative:
+    /// slower), like a segment whose DC reference crystal differs from the
+    /// host's: 100 000 ppb (100 ppm) moves SYNC0 100 ns per 1 ms cycle
+    /// against the host. Set it before start-up.
+    pub fn set_clock_rate_offset_ppb(&mut self, ppb: i64) {
+        self.clock_rate_offset_ppb = ppb;
+    }
+
+    /// The segment's time at host time `now_ns` (see
+    /// [`set_clock_rate_offset_ppb`](Self::set_clock_rate_offset_ppb)).
+    pub fn segment_time_ns(&self, now_ns: u64) -> u64 {
+        let extra = now_ns as i128 * self.clock_rate_offset_ppb as i128 / 1_000_000_000;
+        (now_ns as i128 + extra).max(0) as u64
+    }
+
+    /// Where the last process-data datagram (LRW/LRD/LWR) passed the DC
+    /// reference clock (the first device) in its SYNC0 cycle: ns since the
+    /// last SYNC0 pulse; its lead before the next pulse is the cycle time
+    /// minus this. None before SYNC0 is configured. This is the segment's
+    /// own view of how the MainDevice's cycle sits against SYNC0.
+    pub fn last_pdi_sync0_phase_ns(&self) -> Option<u64> {
+        self.last_pdi_sync0_phase_ns
+    }
+
+    /// Runs the time-driven parts (watchdogs) without a frame. `now_ns` is
+    /// host time, as for [`process_frame`](Self::process_frame).
     pub fn tick(&mut self, now_ns: u64) {
+        let now_ns = self.segment_time_ns(now_ns);
+        self.tick_at(now_ns);
+    }
+
+    fn tick_at(&mut self, now_ns: u64) {
         for d in &mut self.devices {
             d.check_watchdog(now_ns);
         }
@@ -163,7 +202,8 @@ impl Segment {
     /// Processes one Ethernet frame in place, as it passes through the
     /// line and returns: datagrams executed, working counters incremented,
     /// the source MAC marked locally administered by the first device.
-    /// `now_ns` is the segment's time base (DC clocks, watchdog). Returns
+    /// `now_ns` is the host's time; the segment's time base (DC clocks,
+    /// watchdog) is derived from it at the set clock rate. Returns
     /// false (and leaves the frame alone) for frames that are not valid
     /// EtherCAT; a real segment would drop those.
     pub fn process_frame(&mut self, frame: &mut [u8], now_ns: u64) -> bool {
@@ -171,7 +211,8 @@ impl Segment {
             self.stats.rejected += 1;
             return false;
         }
-        self.tick(now_ns);
+        let now_ns = self.segment_time_ns(now_ns);
+        self.tick_at(now_ns);
         frame[6] |= 0x02;
         let hdr = u16::from_le_bytes([frame[ETH_HEADER], frame[ETH_HEADER + 1]]);
         let len = (hdr & 0x07FF) as usize;
@@ -222,6 +263,12 @@ impl Segment {
         let ado = u16::from_le_bytes([head[4], head[5]]);
         let logical = u32::from_le_bytes([head[2], head[3], head[4], head[5]]);
         let n = self.devices.len();
+        if matches!(command, cmd::LRW | cmd::LRD | cmd::LWR) {
+            self.last_pdi_sync0_phase_ns = self
+                .devices
+                .first()
+                .and_then(|d| d.sync0_phase_ns(now_ns, 0));
+        }
         let mut position_addr = adp;
         for i in 0..n {
             let dev = &mut self.devices[i];
