@@ -110,4 +110,15 @@ pub trait DriveBus {
 
     /// The control period this backend runs at (s); 0.001 for 1 kHz.
     fn cycle_period_s(&self) -> f64;
+
+    /// How far the control loop should move its next wake-up (ns;
+    /// positive: later), to keep its cycle aligned with a clock the bus
+    /// runs on (EtherCAT distributed clocks: the frame at a fixed lead
+    /// before SYNC0). Call once per cycle, after [`exchange`](Self::exchange):
+    /// it returns the correction derived from that exchange and then 0
+    /// until the next one. The default (buses paced by the host's clock
+    /// alone) is 0. Must not allocate: it runs on the real-time path.
+    fn cycle_correction_ns(&mut self) -> i64 {
+        0
+    }
 }

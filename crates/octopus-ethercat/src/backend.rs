@@ -4,6 +4,7 @@
 //! budget, AL error acknowledge and re-initialisation after link loss.
 
 use crate::config::{EthercatConfig, PdoEntry};
+use crate::dc::{DcCycle, DcPhaseLock};
 use crate::error::EthercatError;
 use crate::executor::block_on;
 use crate::image::ImageLayout;
@@ -52,6 +53,43 @@ macro_rules! with_group {
             RunningGroup::NoDc($name) => $body,
         }
     };
+}
+
+/// The reply of one cyclic exchange, with or without the DC time.
+enum Response {
+    Plain(ethercrab::TxRxResponse<MAX_SUBDEVICES>),
+    Dc(ethercrab::TxRxResponse<MAX_SUBDEVICES, ethercrab::subdevice_group::CycleInfo>),
+}
+
+impl Response {
+    fn working_counter(&self) -> u16 {
+        match self {
+            Response::Plain(r) => r.working_counter,
+            Response::Dc(r) => r.working_counter,
+        }
+    }
+
+    fn states(&self) -> &[SubDeviceState] {
+        match self {
+            Response::Plain(r) => &r.subdevice_states,
+            Response::Dc(r) => &r.subdevice_states,
+        }
+    }
+
+    fn all_op(&self) -> bool {
+        match self {
+            Response::Plain(r) => r.all_op(),
+            Response::Dc(r) => r.all_op(),
+        }
+    }
+
+    /// The reference clock's system time when the frame passed it (ns).
+    fn dc_system_time_ns(&self) -> Option<u64> {
+        match self {
+            Response::Plain(_) => None,
+            Response::Dc(r) => Some(r.extra.dc_system_time),
+        }
+    }
 }
 
 /// Which loop moves the frames.
@@ -150,6 +188,11 @@ pub struct EthercatBus {
     expected_wkc: u16,
     last_recovery: Option<Instant>,
     bad_axis: Option<AxisId>,
+    /// DC drift compensation state (used with a DC group and
+    /// `dc_drift_compensation`).
+    phase_lock: DcPhaseLock,
+    /// Correction of the last exchange not yet taken by the loop (ns).
+    pending_correction_ns: i64,
 }
 
 impl std::fmt::Debug for EthercatBus {
@@ -301,7 +344,13 @@ impl EthercatBus {
             expected_wkc: 3 * AXIS_COUNT as u16,
             last_recovery: None,
             bad_axis: None,
+            phase_lock: DcPhaseLock::new(1, 0),
+            pending_correction_ns: 0,
         };
+        bus.phase_lock = DcPhaseLock::new(
+            (bus.config.cycle_period_s * 1e9).round() as u64,
+            bus.config.dc_sync0_lead_us * 1000,
+        );
         // A lost frame during start-up fails that attempt (no per-frame
         // retries: they would stall the cyclic exchange); start over from
         // INIT a few times before giving up.
@@ -336,6 +385,9 @@ impl EthercatBus {
     /// Init → PRE-OP (check map, map PDOs) → SAFE-OP → OP.
     fn bring_up(&mut self) -> Result<(), EthercatError> {
         self.group = None;
+        // A new SYNC0 start time: the phase is measured afresh.
+        self.phase_lock.reset();
+        self.pending_correction_ns = 0;
         let md = self.maindevice;
         let mut group: Group<PreOp, NoDc> =
             block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now))
@@ -512,13 +564,35 @@ impl EthercatBus {
         Ok(())
     }
 
-    fn tx_rx(&self) -> Result<ethercrab::TxRxResponse<MAX_SUBDEVICES>, ethercrab::error::Error> {
+    /// One cyclic exchange: LRW of the process image plus an AL status
+    /// read of every drive, and with DC drift compensation the FRMW of the
+    /// reference clock's system time first (ethercrab `tx_rx_dc`).
+    fn tx_rx(&self) -> Result<Response, ethercrab::error::Error> {
         let md = self.maindevice;
         let g = self
             .group
             .as_ref()
             .ok_or(ethercrab::error::Error::Internal)?;
-        with_group!(g, g => block_on(g.tx_rx(md)))
+        match g {
+            RunningGroup::Dc(g) if self.config.dc_drift_compensation => {
+                block_on(g.tx_rx_dc(md)).map(Response::Dc)
+            }
+            RunningGroup::Dc(g) => block_on(g.tx_rx(md)).map(Response::Plain),
+            RunningGroup::NoDc(g) => block_on(g.tx_rx(md)).map(Response::Plain),
+        }
+    }
+
+    /// Whether the cyclic exchange runs with per-cycle DC drift
+    /// compensation (`dc_sync0` and `dc_drift_compensation` on, and the
+    /// drives support DC).
+    pub fn dc_compensating(&self) -> bool {
+        self.config.dc_drift_compensation && matches!(self.group, Some(RunningGroup::Dc(_)))
+    }
+
+    /// The last cycle's DC measurement (frame lead before SYNC0, its error,
+    /// the correction), with DC drift compensation.
+    pub fn dc_cycle(&self) -> Option<DcCycle> {
+        self.phase_lock.last()
     }
 
     fn wait_all_op(&mut self) -> Result<(), EthercatError> {
@@ -748,13 +822,13 @@ impl EthercatBus {
                 // if some dropped to SAFE-OP (watchdog), acknowledge; if
                 // the segment does not answer or was reset, re-initialise.
                 match self.tx_rx() {
-                    Ok(r) if r.all_op() && r.working_counter == self.expected_wkc => {
+                    Ok(r) if r.all_op() && r.working_counter() == self.expected_wkc => {
                         self.state = BusState::Running;
                         self.consecutive_bad = 0;
                         Ok(())
                     }
                     Ok(r)
-                        if r.subdevice_states
+                        if r.states()
                             .iter()
                             .all(|s| matches!(s, SubDeviceState::SafeOp | SubDeviceState::Op)) =>
                     {
@@ -890,7 +964,12 @@ impl DriveBus for EthercatBus {
             }
         }
         let resp = match self.tx_rx() {
-            Ok(r) => r,
+            Ok(r) => {
+                if let Some(t) = r.dc_system_time_ns() {
+                    self.pending_correction_ns = self.phase_lock.update(t).correction_ns;
+                }
+                r
+            }
             Err(ethercrab::error::Error::Timeout(_)) => {
                 return self.bad_cycle(
                     BusError::Timeout {
@@ -909,7 +988,7 @@ impl DriveBus for EthercatBus {
         // A drive that is not in OP does not follow its targets: report it
         // at once (no ride-through).
         for (k, d) in self.config.drives.iter().enumerate() {
-            let st = resp.subdevice_states.get(d.position as usize).copied();
+            let st = resp.states().get(d.position as usize).copied();
             if st != Some(SubDeviceState::Op) {
                 let axis = AxisId::from_index(k).expect("index < 18");
                 self.state = BusState::DriveNotOperational;
@@ -924,11 +1003,11 @@ impl DriveBus for EthercatBus {
                 });
             }
         }
-        if resp.working_counter != self.expected_wkc {
+        if resp.working_counter() != self.expected_wkc {
             return self.bad_cycle(
                 BusError::WorkingCounter {
                     expected: self.expected_wkc,
-                    got: resp.working_counter,
+                    got: resp.working_counter(),
                 },
                 feedback,
             );
@@ -950,5 +1029,11 @@ impl DriveBus for EthercatBus {
 
     fn cycle_period_s(&self) -> f64 {
         self.config.cycle_period_s
+    }
+
+    /// With DC drift compensation: the move of the next wake-up that keeps
+    /// the frame `dc_sync0_lead_us` before SYNC0 (see [`crate::dc`]).
+    fn cycle_correction_ns(&mut self) -> i64 {
+        std::mem::take(&mut self.pending_correction_ns)
     }
 }

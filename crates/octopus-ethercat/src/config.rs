@@ -137,6 +137,23 @@ pub struct EthercatConfig {
     pub dc_sync0: bool,
     /// Static drift compensation frames at start-up (ethercrab default 10 000).
     pub dc_static_sync_iterations: u32,
+    /// Per-cycle DC drift compensation (with `dc_sync0`, on drives that
+    /// support DC): every cyclic frame carries an FRMW of the reference
+    /// clock's system time (ethercrab `tx_rx_dc`) so the other drives'
+    /// clocks follow it, and the control loop's next wake-up is moved to
+    /// keep the frame `dc_sync0_lead_us` before SYNC0 (see
+    /// [`crate::dc`]). Off: plain `tx_rx`; the clocks only get the start-up
+    /// static sync and the loop slides against SYNC0 by the crystals' rate
+    /// difference (100 ppm: 0.1 ms per second).
+    pub dc_drift_compensation: bool,
+    /// How long before SYNC0 the cyclic frame passes the DC reference clock
+    /// (µs, 0 < lead < cycle period), with `dc_drift_compensation`. The
+    /// drives latch their outputs at SYNC0, so the frame must have passed
+    /// the last drive by then despite the wake-up jitter of the control
+    /// thread. Default 250: 100 µs of wake-up latency (PREEMPT_RT worst
+    /// case seen on the target class of machine), about 60 µs for an
+    /// 18-drive frame to cross the line at 100 Mbit/s, the rest margin.
+    pub dc_sync0_lead_us: u64,
     /// SCHED_FIFO priority of the transport thread (1–99; 0: normal
     /// scheduling). Frames wait for this thread, so on a loaded machine it
     /// must preempt everything but the control loop. Needs CAP_SYS_NICE;
@@ -193,6 +210,8 @@ impl Default for EthercatConfig {
             sm_watchdog_ms: 100,
             dc_sync0: true,
             dc_static_sync_iterations: 10_000,
+            dc_drift_compensation: true,
+            dc_sync0_lead_us: 250,
             transport_rt_priority: 80,
             auto_reinit: true,
             counts_per_m: None,
@@ -252,6 +271,16 @@ impl EthercatConfig {
             return Err(bad(
                 "cycle_period_s",
                 format!("{} is not in (0, 0.1] s", self.cycle_period_s),
+            ));
+        }
+        let period_us = self.cycle_period_s * 1e6;
+        if !(self.dc_sync0_lead_us > 0 && (self.dc_sync0_lead_us as f64) < period_us) {
+            return Err(bad(
+                "dc_sync0_lead_us",
+                format!(
+                    "{} is not in (0, {period_us}) µs (the cycle period)",
+                    self.dc_sync0_lead_us
+                ),
             ));
         }
         if self.startup_attempts == 0 {

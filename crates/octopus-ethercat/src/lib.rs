@@ -6,6 +6,7 @@
 
 mod backend;
 pub mod config;
+pub mod dc;
 mod error;
 mod executor;
 mod image;
@@ -14,7 +15,8 @@ pub mod transport;
 
 pub use backend::{BusState, CycleStats, EthercatBus, MAX_PDI, MAX_SUBDEVICES};
 pub use config::{CurrentSource, DriveSlot, EthercatConfig, PdoEntry};
+pub use dc::{DcCycle, DcPhaseLock};
 pub use error::EthercatError;
 pub use image::ImageLayout;
-pub use links::{EmulatedLink, LinkFaults, RawSocketLink};
+pub use links::{EmulatedLink, LinkFaults, ManualClock, RawSocketLink};
 pub use transport::{Link, Transport, TransportCounts};

@@ -62,6 +62,33 @@ pub struct LinkFaults {
     pub down: AtomicBool,
 }
 
+/// A host clock set by hand, for an [`EmulatedLink`] whose segment must
+/// see explicitly driven time (deterministic DC tests): the segment sees
+/// frames at the time last set, however long they really took.
+#[derive(Debug, Default)]
+pub struct ManualClock {
+    ns: AtomicU64,
+}
+
+impl ManualClock {
+    /// A clock at `ns`.
+    pub fn new(ns: u64) -> Self {
+        ManualClock {
+            ns: AtomicU64::new(ns),
+        }
+    }
+
+    /// Sets the time (ns).
+    pub fn set_ns(&self, ns: u64) {
+        self.ns.store(ns, Ordering::SeqCst);
+    }
+
+    /// The time (ns).
+    pub fn ns(&self) -> u64 {
+        self.ns.load(Ordering::SeqCst)
+    }
+}
+
 /// The emulated segment in the same process: each frame goes through the
 /// segment and its reply is queued for the receive side.
 #[derive(Debug)]
@@ -70,6 +97,8 @@ pub struct EmulatedLink {
     faults: Arc<LinkFaults>,
     replies: VecDeque<(Instant, Vec<u8>)>,
     start: Instant,
+    /// Host time given to the segment; None: real time since `start`.
+    clock: Option<Arc<ManualClock>>,
 }
 
 impl EmulatedLink {
@@ -80,6 +109,19 @@ impl EmulatedLink {
             faults,
             replies: VecDeque::new(),
             start: Instant::now(),
+            clock: None,
+        }
+    }
+
+    /// A link whose segment sees the time of `clock` instead of real time.
+    pub fn with_manual_clock(
+        segment: Arc<Mutex<Segment>>,
+        faults: Arc<LinkFaults>,
+        clock: Arc<ManualClock>,
+    ) -> Self {
+        EmulatedLink {
+            clock: Some(clock),
+            ..EmulatedLink::new(segment, faults)
         }
     }
 }
@@ -104,7 +146,11 @@ impl Link for EmulatedLink {
                 .segment
                 .lock()
                 .map_err(|_| io::Error::other("segment poisoned"))?;
-            seg.process_frame(&mut f, (now - self.start).as_nanos() as u64)
+            let t_ns = match &self.clock {
+                Some(c) => c.ns(),
+                None => (now - self.start).as_nanos() as u64,
+            };
+            seg.process_frame(&mut f, t_ns)
         };
         if !ok || take(&self.faults.drop_next) {
             return Ok(());

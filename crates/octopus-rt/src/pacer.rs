@@ -82,6 +82,19 @@ impl Pacer {
         Wake { latency_ns, missed }
     }
 
+    /// Moves the next deadline (and with it every later one) by
+    /// `delta_ns` (positive: later): how the loop follows a bus clock
+    /// (`DriveBus::cycle_correction_ns`, EtherCAT DC). Large moves are the
+    /// caller's to bound; this only keeps the deadline from going negative.
+    pub fn shift_next_ns(&mut self, delta_ns: i64) {
+        self.next_ns = self.next_ns.saturating_add_signed(delta_ns);
+    }
+
+    /// The next deadline (ns on CLOCK_MONOTONIC).
+    pub fn next_deadline_ns(&self) -> u64 {
+        self.next_ns
+    }
+
     /// The control period (ns).
     pub fn period_ns(&self) -> u64 {
         self.period_ns
@@ -91,6 +104,17 @@ impl Pacer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_shift_moves_the_next_deadline_and_keeps_the_period() {
+        let mut p = Pacer::new(1_000_000, Pacing::AsFastAsPossible);
+        let d0 = p.next_deadline_ns();
+        p.shift_next_ns(-100);
+        assert_eq!(p.next_deadline_ns(), d0 - 100);
+        p.shift_next_ns(250);
+        assert_eq!(p.next_deadline_ns(), d0 + 150);
+        assert_eq!(p.period_ns(), 1_000_000);
+    }
 
     #[test]
     fn deadlines_do_not_drift() {

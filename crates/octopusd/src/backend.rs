@@ -33,6 +33,15 @@ impl Backend {
         }
     }
 
+    /// Move of the next wake-up the bus asks for (ns; see
+    /// `DriveBus::cycle_correction_ns`): 0 for the simulation.
+    pub fn cycle_correction_ns(&mut self) -> i64 {
+        match self {
+            Backend::Sim(_) => 0,
+            Backend::Bus(b) => b.cycle_correction_ns(),
+        }
+    }
+
     /// Ground truth of the last cycle, when simulated (no allocation).
     pub fn truth(&self) -> Option<TruthRecord> {
         let Backend::Sim(s) = self else {
