@@ -1,15 +1,25 @@
-//! The per-cycle path allocates nothing of its own on the control thread: a
-//! counting global allocator, armed only on the thread that calls
-//! `exchange`, attributes every allocation over 1000 cycles by backtrace.
-//! The only ones allowed are async-io's timer map (ethercrab arms one
-//! `async_io::Timer` per frame; the reactor's BTreeMap allocates a node now
-//! and then, about 16 in 1000 cycles here). The in-process emulator and the
-//! transport run on other threads.
+//! After start-up the cyclic exchange allocates nothing on the control
+//! thread: a counting global allocator, armed only on the thread that calls
+//! `exchange`, counts every allocation (and prints the backtrace of the
+//! first few) over 5000 cycles, in-process and over veth, with DC drift
+//! compensation on (the default: FRMW of the reference clock's system time
+//! every cycle). The in-process emulator and the transport run on other
+//! threads and are not counted.
+//!
+//! Before ethercrab was built without `std`, its timers were
+//! `async_io::Timer`s registered in async-io's reactor (a BTreeMap behind a
+//! mutex shared with async-io's thread): 0 to 1223 allocations per 1000
+//! cycles depending on load. With the `ethercrab-task` feature those timers
+//! come back, so this test is compiled out there.
+#![cfg(not(feature = "ethercrab-task"))]
 
 mod common;
 
 use common::*;
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus};
+use octopus_ecat_emu::net::SegmentServer;
+use octopus_ethercat::EthercatBus;
+use octopus_robot::RobotDescription;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -17,25 +27,26 @@ use std::sync::atomic::{AtomicU64, Ordering};
 struct Counting;
 
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-static FOREIGN: AtomicU64 = AtomicU64::new(0);
 
 thread_local! {
     static ARMED: Cell<bool> = const { Cell::new(false) };
 }
 
+/// Backtraces printed per test run (capturing one is slow).
+const SHOW: u64 = 5;
+
 // SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         if ARMED.with(|a| a.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-            // Capturing allocates: disarm meanwhile.
-            ARMED.with(|a| a.set(false));
-            let bt = std::backtrace::Backtrace::force_capture().to_string();
-            if !bt.contains("async_io::reactor::Reactor::process_timers") {
-                FOREIGN.fetch_add(1, Ordering::Relaxed);
-                eprintln!("allocation of {} bytes:\n{bt}", layout.size());
+            let n = ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+            if n < SHOW {
+                // Capturing allocates: disarm meanwhile.
+                ARMED.with(|a| a.set(false));
+                let bt = std::backtrace::Backtrace::force_capture();
+                eprintln!("allocation of {} bytes on the loop:\n{bt}", layout.size());
+                ARMED.with(|a| a.set(true));
             }
-            ARMED.with(|a| a.set(true));
         }
         // SAFETY: same contract as ours.
         unsafe { System.alloc(layout) }
@@ -50,35 +61,64 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static COUNTING: Counting = Counting;
 
-#[test]
-fn exchange_allocates_nothing_but_async_io_timers_on_the_control_thread() {
-    let mut r = rig(test_config());
-    r.bus.enable().unwrap();
+const CYCLES: u32 = 5000;
+
+/// Runs `CYCLES` exchanges with the allocator armed; returns (ok cycles,
+/// allocations).
+fn count(bus: &mut EthercatBus) -> (u32, u64) {
     let mut fb = BusFeedback::default();
     let cmds = csp([START_M; AXIS_COUNT]);
+    // Warm-up: first-use allocations (thread-locals, the parker) happen
+    // here, as they would in start-up.
     for _ in 0..100 {
-        r.bus.exchange(&cmds, &mut fb).unwrap();
+        bus.exchange(&cmds, &mut fb).unwrap();
     }
+    ALLOCATIONS.store(0, Ordering::Relaxed);
     ARMED.with(|a| a.set(true));
     let mut ok = 0;
-    for _ in 0..1000 {
-        ok += r.bus.exchange(&cmds, &mut fb).is_ok() as u32;
+    for _ in 0..CYCLES {
+        ok += bus.exchange(&cmds, &mut fb).is_ok() as u32;
+        let _ = bus.cycle_correction_ns();
     }
     ARMED.with(|a| a.set(false));
-    assert_eq!(ok, 1000);
-    assert_eq!(
-        FOREIGN.load(Ordering::Relaxed),
-        0,
-        "allocations outside async-io's timers"
-    );
-    // async-io's timer map does allocate on the loop (ethercrab arms one
-    // timer per frame): about 16 per 1000 cycles on a quiet machine, 663 and
-    // 1223 seen with both cores saturated, as late timers pile up. That is a
-    // known deviation from "no allocation on the loop" (open in issue 7:
-    // replace async-io's timers); its count depends on load, so it is
-    // reported here, not bounded. Everything else must allocate nothing.
-    eprintln!(
-        "async-io timer allocations in 1000 cycles: {}",
-        ALLOCATIONS.load(Ordering::Relaxed)
-    );
+    (ok, ALLOCATIONS.load(Ordering::Relaxed))
+}
+
+#[test]
+fn the_counter_sees_an_allocation() {
+    let _serial = serial();
+    ALLOCATIONS.store(0, Ordering::Relaxed);
+    ARMED.with(|a| a.set(true));
+    let v = std::hint::black_box(vec![1u8; 3]);
+    ARMED.with(|a| a.set(false));
+    drop(v);
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 1);
+}
+
+#[test]
+fn in_process_exchange_allocates_nothing_on_the_control_thread() {
+    let mut r = rig(test_config());
+    assert!(r.bus.dc_compensating(), "DC drift compensation is on");
+    r.bus.enable().unwrap();
+    let (ok, allocations) = count(&mut r.bus);
+    assert_eq!(ok, CYCLES, "{:?}", r.bus.stats());
+    assert_eq!(allocations, 0, "allocations in {CYCLES} cycles");
+}
+
+#[test]
+fn veth_exchange_allocates_nothing_on_the_control_thread() {
+    let _serial = serial();
+    let Some(veth) = Veth::create("a") else {
+        return;
+    };
+    octopus_ethercat::transport::set_fifo_priority(20);
+    let desc = RobotDescription::octopus3();
+    let (segment, _faults) = segment(&desc);
+    let _server = SegmentServer::start(&veth.sub, segment).expect("serve segment");
+    let mut bus = EthercatBus::open(test_config(), &desc, &veth.main).expect("start-up over veth");
+    assert!(bus.dc_compensating(), "DC drift compensation is on");
+    bus.enable().unwrap();
+    let (ok, allocations) = count(&mut bus);
+    assert_eq!(ok, CYCLES, "{:?} {:?}", bus.stats(), bus.transport_stats());
+    assert_eq!(allocations, 0, "allocations in {CYCLES} cycles");
 }
