@@ -1,7 +1,8 @@
 //! The EtherCAT drive bus: start-up (drive map and identity check, PDO
 //! mapping by SDO in PRE-OP, DC SYNC0, SAFE-OP, OP), the 1 kHz cyclic
-//! exchange with working-counter and AL-state checks, the bad-cycle
-//! budget, AL error acknowledge and re-initialisation after link loss.
+//! exchange with working-counter and AL-state checks and per-cycle DC
+//! drift compensation, the bad-cycle budget, AL error acknowledge and
+//! re-initialisation after link loss.
 
 use crate::config::{EthercatConfig, PdoEntry};
 use crate::dc::{DcCycle, DcPhaseLock};
@@ -159,7 +160,13 @@ pub struct CycleStats {
 /// start-up with an [`EthercatError`] naming the drive.
 ///
 /// Each [`exchange`](DriveBus::exchange) sends one frame (LRW of the
-/// process image plus an AL status read of every drive) and checks it.
+/// process image plus an AL status read of every drive; with DC drift
+/// compensation first an FRMW of the reference clock's system time, see
+/// [`crate::dc`]) and checks it. After start-up it allocates nothing and
+/// takes no lock shared with other threads; its only system calls are
+/// waking the transport thread and waiting for the reply (see
+/// `executor.rs`). With DC, [`cycle_correction_ns`](DriveBus::cycle_correction_ns)
+/// then tells the loop how to move its next wake-up.
 /// Reactions:
 ///
 /// | event | reaction |

@@ -151,8 +151,8 @@ pub struct EthercatConfig {
     /// drives latch their outputs at SYNC0, so the frame must have passed
     /// the last drive by then despite the wake-up jitter of the control
     /// thread. Default 250: 100 µs of wake-up latency (PREEMPT_RT worst
-    /// case seen on the target class of machine), about 60 µs for an
-    /// 18-drive frame to cross the line at 100 Mbit/s, the rest margin.
+    /// target, docs/real-robot.md section 2), about 70 µs for an 18-drive
+    /// frame to cross the line at 100 Mbit/s, the rest margin.
     pub dc_sync0_lead_us: u64,
     /// SCHED_FIFO priority of the transport thread (1–99; 0: normal
     /// scheduling). Frames wait for this thread, so on a loaded machine it
