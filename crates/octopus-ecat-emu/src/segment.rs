@@ -489,6 +489,36 @@ mod tests {
     }
 
     #[test]
+    fn a_fast_clock_moves_the_sync0_phase_of_process_data() {
+        let mut s = segment(1);
+        s.set_clock_rate_offset_ppb(100_000);
+        assert_eq!(s.segment_time_ns(1_000_000_000), 1_000_100_000);
+        send(
+            &mut s,
+            &[(cmd::APWR, addr(0, reg::STATION_ADDRESS), vec![0x00, 0x10])],
+        );
+        let lrw = |s: &mut Segment, host_ns: u64| {
+            let mut f = frame(&[(cmd::LRW, 0, vec![0; 4])]);
+            assert!(s.process_frame(&mut f, host_ns));
+            s.last_pdi_sync0_phase_ns()
+        };
+        assert_eq!(lrw(&mut s, 0), None, "no SYNC0 configured yet");
+        // SYNC0 every 1 ms from system time 0 (the offset register is 0).
+        for (r, v) in [
+            (reg::DC_SYNC_START, 0u64.to_le_bytes().to_vec()),
+            (reg::DC_SYNC0_CYCLE, 1_000_000u32.to_le_bytes().to_vec()),
+            (reg::DC_SYNC_ACTIVE, vec![0x03]),
+        ] {
+            send(&mut s, &[(cmd::FPWR, addr(0x1000, r), v)]);
+        }
+        // Host cycles of exactly 1 ms: the segment's clock gains 100 ns on
+        // each (the device's own fixed clock offset cancels out).
+        let p0 = lrw(&mut s, 10_000_000).expect("SYNC0 on");
+        assert_eq!(lrw(&mut s, 11_000_000), Some(p0 + 100));
+        assert_eq!(lrw(&mut s, 1_010_000_000), Some(p0 + 100_000));
+    }
+
+    #[test]
     fn read_multiple_write_distributes_the_reference_value() {
         let mut s = segment(3);
         for i in 0..3u16 {
