@@ -22,11 +22,25 @@ use octopus_ethercat::EthercatBus;
 use octopus_robot::RobotDescription;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 struct Counting;
 
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+/// Count allocations on the transport thread too.
+static TRANSPORT_ARMED: AtomicBool = AtomicBool::new(false);
+static TRANSPORT_ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+/// Whether the calling thread is a transport thread (by its name, read
+/// without allocating).
+fn on_transport_thread() -> bool {
+    let mut name = [0u8; 16];
+    // SAFETY: writes at most 16 bytes (NUL included) into our buffer.
+    let rc = unsafe {
+        libc::pthread_getname_np(libc::pthread_self(), name.as_mut_ptr().cast(), name.len())
+    };
+    rc == 0 && name.starts_with(b"ecat-tx-rx")
+}
 
 thread_local! {
     static ARMED: Cell<bool> = const { Cell::new(false) };
@@ -47,6 +61,9 @@ unsafe impl GlobalAlloc for Counting {
                 eprintln!("allocation of {} bytes on the loop:\n{bt}", layout.size());
                 ARMED.with(|a| a.set(true));
             }
+        }
+        if TRANSPORT_ARMED.load(Ordering::Relaxed) && on_transport_thread() {
+            TRANSPORT_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: same contract as ours.
         unsafe { System.alloc(layout) }
@@ -106,7 +123,7 @@ fn in_process_exchange_allocates_nothing_on_the_control_thread() {
 }
 
 #[test]
-fn veth_exchange_allocates_nothing_on_the_control_thread() {
+fn veth_exchange_allocates_nothing_on_the_control_and_transport_threads() {
     let _serial = serial();
     let Some(veth) = Veth::create("a") else {
         return;
@@ -118,7 +135,15 @@ fn veth_exchange_allocates_nothing_on_the_control_thread() {
     let mut bus = EthercatBus::open(test_config(), &desc, &veth.main).expect("start-up over veth");
     assert!(bus.dc_compensating(), "DC drift compensation is on");
     bus.enable().unwrap();
+    TRANSPORT_ALLOCATIONS.store(0, Ordering::Relaxed);
+    TRANSPORT_ARMED.store(true, Ordering::Relaxed);
     let (ok, allocations) = count(&mut bus);
+    TRANSPORT_ARMED.store(false, Ordering::Relaxed);
     assert_eq!(ok, CYCLES, "{:?} {:?}", bus.stats(), bus.transport_stats());
     assert_eq!(allocations, 0, "allocations in {CYCLES} cycles");
+    assert_eq!(
+        TRANSPORT_ALLOCATIONS.load(Ordering::Relaxed),
+        0,
+        "allocations on the transport thread in 100 warm-up and {CYCLES} cycles"
+    );
 }
