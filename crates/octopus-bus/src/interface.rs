@@ -114,11 +114,15 @@ pub trait DriveBus {
     /// How far the control loop should move its next wake-up (ns;
     /// positive: later), to keep its cycle aligned with a clock the bus
     /// runs on (EtherCAT distributed clocks: the frame at a fixed lead
-    /// before SYNC0). Call once per cycle, after [`exchange`](Self::exchange):
-    /// it returns the correction derived from that exchange and then 0
-    /// until the next one. The default (buses paced by the host's clock
-    /// alone) is 0. Must not allocate: it runs on the real-time path.
-    fn cycle_correction_ns(&mut self) -> i64 {
+    /// before SYNC0). Call once per cycle, after [`exchange`](Self::exchange),
+    /// with how late this cycle's wake-up was (`wake_latency_ns`, 0 if
+    /// unknown): the bus discounts it, so a thread that woke late does not
+    /// move the schedule, which was right. Returns the correction derived
+    /// from that exchange, then 0 until the next one. The default (buses
+    /// paced by the host's clock alone) is 0. Must not allocate: it runs on
+    /// the real-time path.
+    fn cycle_correction_ns(&mut self, wake_latency_ns: u64) -> i64 {
+        let _ = wake_latency_ns;
         0
     }
 }

@@ -198,8 +198,9 @@ pub struct EthercatBus {
     /// DC drift compensation state (used with a DC group and
     /// `dc_drift_compensation`).
     phase_lock: DcPhaseLock,
-    /// Correction of the last exchange not yet taken by the loop (ns).
-    pending_correction_ns: i64,
+    /// DC system time read by the last exchange, not yet used by
+    /// [`cycle_correction_ns`](DriveBus::cycle_correction_ns) (ns).
+    pending_dc_time_ns: Option<u64>,
 }
 
 impl std::fmt::Debug for EthercatBus {
@@ -352,7 +353,7 @@ impl EthercatBus {
             last_recovery: None,
             bad_axis: None,
             phase_lock: DcPhaseLock::new(1, 0),
-            pending_correction_ns: 0,
+            pending_dc_time_ns: None,
         };
         bus.phase_lock = DcPhaseLock::new(
             (bus.config.cycle_period_s * 1e9).round() as u64,
@@ -394,7 +395,7 @@ impl EthercatBus {
         self.group = None;
         // A new SYNC0 start time: the phase is measured afresh.
         self.phase_lock.reset();
-        self.pending_correction_ns = 0;
+        self.pending_dc_time_ns = None;
         let md = self.maindevice;
         let mut group: Group<PreOp, NoDc> =
             block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now))
@@ -972,9 +973,7 @@ impl DriveBus for EthercatBus {
         }
         let resp = match self.tx_rx() {
             Ok(r) => {
-                if let Some(t) = r.dc_system_time_ns() {
-                    self.pending_correction_ns = self.phase_lock.update(t).correction_ns;
-                }
+                self.pending_dc_time_ns = r.dc_system_time_ns();
                 r
             }
             Err(ethercrab::error::Error::Timeout(_)) => {
@@ -1039,8 +1038,13 @@ impl DriveBus for EthercatBus {
     }
 
     /// With DC drift compensation: the move of the next wake-up that keeps
-    /// the frame `dc_sync0_lead_us` before SYNC0 (see [`crate::dc`]).
-    fn cycle_correction_ns(&mut self) -> i64 {
-        std::mem::take(&mut self.pending_correction_ns)
+    /// the frame `dc_sync0_lead_us` before SYNC0 (see [`crate::dc`]); the
+    /// controller only advances when this is called, so exchanges outside
+    /// the paced loop (enable, disable) do not wind it up.
+    fn cycle_correction_ns(&mut self, wake_latency_ns: u64) -> i64 {
+        match self.pending_dc_time_ns.take() {
+            Some(t) => self.phase_lock.update(t, wake_latency_ns).correction_ns,
+            None => 0,
+        }
     }
 }

@@ -147,7 +147,9 @@ pub struct EthercatConfig {
     /// difference (100 ppm: 0.1 ms per second).
     pub dc_drift_compensation: bool,
     /// How long before SYNC0 the cyclic frame passes the DC reference clock
-    /// (µs, 0 < lead < cycle period), with `dc_drift_compensation`. The
+    /// when the control thread wakes on its deadline (µs, 0 < lead < cycle
+    /// period), with `dc_drift_compensation`; a thread that wakes late
+    /// sends that much later (the schedule is not moved for it). The
     /// drives latch their outputs at SYNC0, so the frame must have passed
     /// the last drive by then despite the wake-up jitter of the control
     /// thread. Default 250: 100 µs of wake-up latency (PREEMPT_RT worst

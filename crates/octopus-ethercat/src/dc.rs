@@ -15,11 +15,16 @@
 //! `t` at which this frame passed the reference. With SYNC0 pulses at whole
 //! multiples of the period `P` (ethercrab rounds the first pulse), the
 //! frame's phase in the SYNC0 cycle is `t mod P` and it came
-//! `P − (t mod P)` before the next SYNC0. [`DcPhaseLock`] compares that
-//! lead with the wanted one (`dc_sync0_lead_us`) and returns how far to
-//! move the next wake-up of the loop: a PI controller whose integral learns
-//! the crystals' rate difference, so the steady-state error is zero even
-//! with a constant drift.
+//! `P − (t mod P)` before the next SYNC0. [`DcPhaseLock`] adds back how
+//! late the control thread woke this cycle (the pacer knows): what it
+//! controls is the lead the frame would have had if the thread had woken
+//! on its deadline, the *schedule's* lead, so wake-up jitter (one-sided,
+//! up to hundreds of µs on a loaded machine) is not fed back into the
+//! schedule. It compares that lead with the wanted one (`dc_sync0_lead_us`)
+//! and returns how far to move the next wake-up: a PI controller whose
+//! integral learns the crystals' rate difference, so the steady-state error
+//! is zero even with a constant drift. What remains as noise is the send
+//! path (wake-up to the frame passing the reference clock).
 
 /// Proportional gain as 1/`KP_DIV`: a quarter of the phase error per cycle.
 const KP_DIV: i64 = 4;
@@ -47,10 +52,11 @@ pub struct DcPhaseLock {
 pub struct DcCycle {
     /// The reference clock's system time when the frame passed it (ns).
     pub dc_system_time_ns: u64,
-    /// Time from the frame's passage to the next SYNC0 (ns).
+    /// Time from the frame's passage to the next SYNC0 (ns): what the
+    /// drives got.
     pub lead_ns: i64,
-    /// Measured minus wanted lead, wrapped into (−P/2, P/2] (ns; positive:
-    /// the frame came early).
+    /// The schedule's lead (`lead_ns` plus the wake-up latency) minus the
+    /// wanted lead, wrapped into (−P/2, P/2] (ns; positive: early).
     pub lead_error_ns: i64,
     /// Move of the next wake-up (ns; positive: later).
     pub correction_ns: i64,
@@ -85,14 +91,16 @@ impl DcPhaseLock {
     }
 
     /// Feeds the DC system time `dc_system_time_ns` read by this cycle's
-    /// FRMW; returns the measurement and the move of the next wake-up.
-    pub fn update(&mut self, dc_system_time_ns: u64) -> DcCycle {
+    /// FRMW and how late the thread woke this cycle (`wake_latency_ns`);
+    /// returns the measurement and the move of the next wake-up.
+    pub fn update(&mut self, dc_system_time_ns: u64, wake_latency_ns: u64) -> DcCycle {
         let p = self.period_ns;
         let phase = (dc_system_time_ns % p as u64) as i64;
         let lead = p - phase;
+        let latency = (wake_latency_ns % p as u64) as i64;
         // Wrap the error into (−P/2, P/2]: a frame just after SYNC0 is
         // almost a whole cycle late, not early.
-        let mut err = lead - self.lead_ns;
+        let mut err = lead + latency - self.lead_ns;
         err = (err + p / 2).rem_euclid(p) - p / 2;
         if err == -p / 2 {
             err = p / 2;
@@ -139,7 +147,7 @@ mod tests {
         let mut errs = Vec::new();
         for _ in 0..cycles {
             let dc = start_phase_ns as i64 + host + host * ppb / 1_000_000_000;
-            let c = lock.update(dc as u64);
+            let c = lock.update(dc as u64, 0);
             errs.push(c.lead_error_ns);
             host += p + if compensate { c.correction_ns } else { 0 };
         }
@@ -170,9 +178,21 @@ mod tests {
     fn a_frame_just_after_sync0_counts_as_late() {
         let mut lock = DcPhaseLock::new(1_000_000, 250_000);
         // Phase 10 µs: lead 990 µs, i.e. 260 µs late for the previous pulse.
-        let c = lock.update(7_000_010_000);
+        let c = lock.update(7_000_010_000, 0);
         assert_eq!(c.lead_ns, 990_000);
         assert_eq!(c.lead_error_ns, -260_000);
         assert_eq!(c.correction_ns, -lock.max_correction_ns());
+    }
+
+    #[test]
+    fn a_late_wake_up_does_not_move_the_schedule() {
+        let mut lock = DcPhaseLock::new(1_000_000, 250_000);
+        // On schedule: the frame 250 µs before SYNC0, no correction.
+        assert_eq!(lock.update(9_000_750_000, 0).correction_ns, 0);
+        // The thread woke 300 µs late: the frame came 50 µs after SYNC0
+        // (950 µs before the next), but the deadline was right.
+        let c = lock.update(9_001_050_000, 300_000);
+        assert_eq!(c.lead_ns, 950_000);
+        assert_eq!((c.lead_error_ns, c.correction_ns), (0, 0));
     }
 }

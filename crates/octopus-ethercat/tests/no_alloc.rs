@@ -95,7 +95,7 @@ fn count(bus: &mut EthercatBus) -> (u32, u64) {
     let mut ok = 0;
     for _ in 0..CYCLES {
         ok += bus.exchange(&cmds, &mut fb).is_ok() as u32;
-        let _ = bus.cycle_correction_ns();
+        let _ = bus.cycle_correction_ns(0);
     }
     ARMED.with(|a| a.set(false));
     (ok, ALLOCATIONS.load(Ordering::Relaxed))

@@ -35,10 +35,10 @@ impl Backend {
 
     /// Move of the next wake-up the bus asks for (ns; see
     /// `DriveBus::cycle_correction_ns`): 0 for the simulation.
-    pub fn cycle_correction_ns(&mut self) -> i64 {
+    pub fn cycle_correction_ns(&mut self, wake_latency_ns: u64) -> i64 {
         match self {
             Backend::Sim(_) => 0,
-            Backend::Bus(b) => b.cycle_correction_ns(),
+            Backend::Bus(b) => b.cycle_correction_ns(wake_latency_ns),
         }
     }
 

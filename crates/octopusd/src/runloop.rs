@@ -71,7 +71,7 @@ pub fn spawn(
                 let t0 = monotonic_ns();
                 let bus = p.backend.exchange(&commands, &mut feedback);
                 // EtherCAT DC: keep the next frame at its lead before SYNC0.
-                pacer.shift_next_ns(p.backend.cycle_correction_ns());
+                pacer.shift_next_ns(p.backend.cycle_correction_ns(wake.latency_ns));
                 while let Ok(env) = p.side.commands.pop() {
                     let result = p.controller.handle(env.command);
                     let _ = p.side.acks.push(Ack { id: env.id, result });
