@@ -163,6 +163,23 @@ pub(crate) fn block_on<F: Future>(future: F) -> F::Output {
 mod tests {
     use super::*;
 
+    /// Cargo unifies features: one crate depending on ethercrab with its
+    /// default features would switch its timers back to async-io's for the
+    /// whole build, and their allocations depend on load (none on a quiet
+    /// machine), so the allocation test alone might not notice. ethercrab's
+    /// `DefaultLock` tells which build we got: `RwLock<(), spin::Yield>`
+    /// with `std`, `RwLock<(), spin::Spin>` without (the default parameter,
+    /// which `type_name` leaves out).
+    #[cfg(not(feature = "ethercrab-task"))]
+    #[test]
+    fn ethercrab_is_built_without_std() {
+        let lock = std::any::type_name::<ethercrab::DefaultLock>();
+        assert!(
+            !lock.contains("Yield"),
+            "ethercrab built with its std feature (DefaultLock = {lock}): its timers are async-io's again"
+        );
+    }
+
     #[test]
     fn a_timer_alone_completes_after_its_deadline() {
         let t0 = std::time::Instant::now();
