@@ -1,10 +1,13 @@
 //! The EtherCAT drive bus: start-up (drive map and identity check, PDO
 //! mapping by SDO in PRE-OP, DC SYNC0, SAFE-OP, OP), the 1 kHz cyclic
-//! exchange with working-counter and AL-state checks, the bad-cycle
-//! budget, AL error acknowledge and re-initialisation after link loss.
+//! exchange with working-counter and AL-state checks and per-cycle DC
+//! drift compensation, the bad-cycle budget, AL error acknowledge and
+//! re-initialisation after link loss.
 
 use crate::config::{EthercatConfig, PdoEntry};
+use crate::dc::{DcCycle, DcPhaseLock};
 use crate::error::EthercatError;
+use crate::executor::block_on;
 use crate::image::ImageLayout;
 use crate::links::{EmulatedLink, LinkFaults, RawSocketLink};
 use crate::transport::{Link, Transport, TransportCounts};
@@ -20,6 +23,13 @@ use octopus_bus::{
 use octopus_ecat_emu::Segment;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// The MainDevice's notion of time for DC set-up (ns): CLOCK_MONOTONIC, as
+/// ethercrab's own `std::ethercat_now` on Unix (which needs its `std`
+/// feature), so DC system time counts with the host's monotonic clock.
+fn ethercat_now() -> u64 {
+    crate::executor::monotonic_ns()
+}
 
 /// Most SubDevices a segment may have (18 drives plus room to detect extras).
 pub const MAX_SUBDEVICES: usize = 32;
@@ -46,12 +56,50 @@ macro_rules! with_group {
     };
 }
 
+/// The reply of one cyclic exchange, with or without the DC time.
+enum Response {
+    Plain(ethercrab::TxRxResponse<MAX_SUBDEVICES>),
+    Dc(ethercrab::TxRxResponse<MAX_SUBDEVICES, ethercrab::subdevice_group::CycleInfo>),
+}
+
+impl Response {
+    fn working_counter(&self) -> u16 {
+        match self {
+            Response::Plain(r) => r.working_counter,
+            Response::Dc(r) => r.working_counter,
+        }
+    }
+
+    fn states(&self) -> &[SubDeviceState] {
+        match self {
+            Response::Plain(r) => &r.subdevice_states,
+            Response::Dc(r) => &r.subdevice_states,
+        }
+    }
+
+    fn all_op(&self) -> bool {
+        match self {
+            Response::Plain(r) => r.all_op(),
+            Response::Dc(r) => r.all_op(),
+        }
+    }
+
+    /// The reference clock's system time when the frame passed it (ns).
+    fn dc_system_time_ns(&self) -> Option<u64> {
+        match self {
+            Response::Plain(_) => None,
+            Response::Dc(r) => Some(r.extra.dc_system_time),
+        }
+    }
+}
+
 /// Which loop moves the frames.
 enum TransportKind {
     /// Ours (survives link faults).
     Own(Transport),
     /// ethercrab's bundled `tx_rx_task`, for comparison benchmarks only: it
     /// ends for good on a send error or a late reply (ethercrab issue 293).
+    #[cfg(feature = "ethercrab-task")]
     Ethercrab(std::thread::JoinHandle<()>),
 }
 
@@ -59,6 +107,7 @@ impl TransportKind {
     fn stats(&self) -> TransportCounts {
         match self {
             TransportKind::Own(t) => t.stats(),
+            #[cfg(feature = "ethercrab-task")]
             TransportKind::Ethercrab(_) => TransportCounts::default(),
         }
     }
@@ -66,6 +115,7 @@ impl TransportKind {
     fn link_up(&self) -> bool {
         match self {
             TransportKind::Own(t) => t.link_up(),
+            #[cfg(feature = "ethercrab-task")]
             TransportKind::Ethercrab(h) => !h.is_finished(),
         }
     }
@@ -110,7 +160,13 @@ pub struct CycleStats {
 /// start-up with an [`EthercatError`] naming the drive.
 ///
 /// Each [`exchange`](DriveBus::exchange) sends one frame (LRW of the
-/// process image plus an AL status read of every drive) and checks it.
+/// process image plus an AL status read of every drive; with DC drift
+/// compensation first an FRMW of the reference clock's system time, see
+/// [`crate::dc`]) and checks it. After start-up it allocates nothing and
+/// takes no lock shared with other threads; its only system calls are
+/// waking the transport thread and waiting for the reply (see
+/// `executor.rs`). With DC, [`cycle_correction_ns`](DriveBus::cycle_correction_ns)
+/// then tells the loop how to move its next wake-up.
 /// Reactions:
 ///
 /// | event | reaction |
@@ -139,6 +195,12 @@ pub struct EthercatBus {
     expected_wkc: u16,
     last_recovery: Option<Instant>,
     bad_axis: Option<AxisId>,
+    /// DC drift compensation state (used with a DC group and
+    /// `dc_drift_compensation`).
+    phase_lock: DcPhaseLock,
+    /// DC system time read by the last exchange, not yet used by
+    /// [`cycle_correction_ns`](DriveBus::cycle_correction_ns) (ns).
+    pending_dc_time_ns: Option<u64>,
 }
 
 impl std::fmt::Debug for EthercatBus {
@@ -174,7 +236,10 @@ impl EthercatBus {
 
     /// Like [`open`](Self::open) but with ethercrab's bundled
     /// `tx_rx_task` moving the frames: only to compare the two transports
-    /// in benchmarks. It does not survive link faults.
+    /// in benchmarks. It does not survive link faults, and it needs the
+    /// `ethercrab-task` feature (ethercrab's `std`), with which ethercrab's
+    /// timers are async-io's and the loop allocates.
+    #[cfg(feature = "ethercrab-task")]
     pub fn open_with_ethercrab_task(
         config: EthercatConfig,
         desc: &octopus_robot::RobotDescription,
@@ -287,7 +352,13 @@ impl EthercatBus {
             expected_wkc: 3 * AXIS_COUNT as u16,
             last_recovery: None,
             bad_axis: None,
+            phase_lock: DcPhaseLock::new(1, 0),
+            pending_dc_time_ns: None,
         };
+        bus.phase_lock = DcPhaseLock::new(
+            (bus.config.cycle_period_s * 1e9).round() as u64,
+            bus.config.dc_sync0_lead_us * 1000,
+        );
         // A lost frame during start-up fails that attempt (no per-frame
         // retries: they would stall the cyclic exchange); start over from
         // INIT a few times before giving up.
@@ -322,11 +393,13 @@ impl EthercatBus {
     /// Init → PRE-OP (check map, map PDOs) → SAFE-OP → OP.
     fn bring_up(&mut self) -> Result<(), EthercatError> {
         self.group = None;
+        // A new SYNC0 start time: the phase is measured afresh.
+        self.phase_lock.reset();
+        self.pending_dc_time_ns = None;
         let md = self.maindevice;
-        let mut group: Group<PreOp, NoDc> = async_io::block_on(
-            md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now),
-        )
-        .map_err(bus_err("init (INIT -> PRE-OP)"))?;
+        let mut group: Group<PreOp, NoDc> =
+            block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now))
+                .map_err(bus_err("init (INIT -> PRE-OP)"))?;
         self.check_drive_map(&group)?;
         let use_dc = self.config.dc_sync0;
         let mut any_dc = false;
@@ -341,8 +414,8 @@ impl EthercatBus {
         for k in 0..AXIS_COUNT {
             self.configure_pdos(&group, k, any_dc)?;
         }
-        let group = async_io::block_on(group.into_pre_op_pdi(md))
-            .map_err(bus_err("process data configuration"))?;
+        let group =
+            block_on(group.into_pre_op_pdi(md)).map_err(bus_err("process data configuration"))?;
         for k in 0..AXIS_COUNT {
             let (axis, position) = self.slot(k);
             let sd = group
@@ -366,7 +439,7 @@ impl EthercatBus {
         }
         let period = Duration::from_secs_f64(self.config.cycle_period_s);
         let running = if any_dc {
-            let g = async_io::block_on(group.configure_dc_sync(
+            let g = block_on(group.configure_dc_sync(
                 md,
                 DcConfiguration {
                     start_delay: Duration::from_millis(100),
@@ -375,13 +448,12 @@ impl EthercatBus {
                 },
             ))
             .map_err(bus_err("DC SYNC0 configuration"))?;
-            let g = async_io::block_on(g.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
-            let g = async_io::block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
+            let g = block_on(g.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
+            let g = block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
             RunningGroup::Dc(g)
         } else {
-            let g =
-                async_io::block_on(group.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
-            let g = async_io::block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
+            let g = block_on(group.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
+            let g = block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
             RunningGroup::NoDc(g)
         };
         self.group = Some(running);
@@ -463,7 +535,7 @@ impl EthercatBus {
         };
         macro_rules! w {
             ($index:expr, $sub:expr, $v:expr) => {
-                async_io::block_on(sd.sdo_write($index, $sub, $v)).map_err(sdo_err($index, $sub))?
+                block_on(sd.sdo_write($index, $sub, $v)).map_err(sdo_err($index, $sub))?
             };
         }
         let map = |assign: u16, pdo: u16, entries: &[PdoEntry]| -> Result<(), EthercatError> {
@@ -479,7 +551,7 @@ impl EthercatBus {
         };
         // SM watchdog: divider 2498 gives 100 µs ticks (25 MHz / 2500).
         let reg = |r: u16, v: u16| {
-            async_io::block_on(sd.register_write(r, v))
+            block_on(sd.register_write(r, v))
                 .map(|_| ())
                 .map_err(|e| EthercatError::Bus {
                     during: format!("{axis} (bus position {position}) watchdog set-up"),
@@ -500,13 +572,35 @@ impl EthercatBus {
         Ok(())
     }
 
-    fn tx_rx(&self) -> Result<ethercrab::TxRxResponse<MAX_SUBDEVICES>, ethercrab::error::Error> {
+    /// One cyclic exchange: LRW of the process image plus an AL status
+    /// read of every drive, and with DC drift compensation the FRMW of the
+    /// reference clock's system time first (ethercrab `tx_rx_dc`).
+    fn tx_rx(&self) -> Result<Response, ethercrab::error::Error> {
         let md = self.maindevice;
         let g = self
             .group
             .as_ref()
             .ok_or(ethercrab::error::Error::Internal)?;
-        with_group!(g, g => async_io::block_on(g.tx_rx(md)))
+        match g {
+            RunningGroup::Dc(g) if self.config.dc_drift_compensation => {
+                block_on(g.tx_rx_dc(md)).map(Response::Dc)
+            }
+            RunningGroup::Dc(g) => block_on(g.tx_rx(md)).map(Response::Plain),
+            RunningGroup::NoDc(g) => block_on(g.tx_rx(md)).map(Response::Plain),
+        }
+    }
+
+    /// Whether the cyclic exchange runs with per-cycle DC drift
+    /// compensation (`dc_sync0` and `dc_drift_compensation` on, and the
+    /// drives support DC).
+    pub fn dc_compensating(&self) -> bool {
+        self.config.dc_drift_compensation && matches!(self.group, Some(RunningGroup::Dc(_)))
+    }
+
+    /// The last cycle's DC measurement (frame lead before SYNC0, its error,
+    /// the correction), with DC drift compensation.
+    pub fn dc_cycle(&self) -> Option<DcCycle> {
+        self.phase_lock.last()
     }
 
     fn wait_all_op(&mut self) -> Result<(), EthercatError> {
@@ -574,7 +668,7 @@ impl EthercatBus {
         let md = self.maindevice;
         with_group!(g, g => {
             let sd = g.subdevice(md, position as usize).map_err(bus_err("drive lookup"))?;
-            async_io::block_on(sd.sdo_read::<[u8; N]>(index, sub)).map_err(|e| EthercatError::Sdo {
+            block_on(sd.sdo_read::<[u8; N]>(index, sub)).map_err(|e| EthercatError::Sdo {
                 axis,
                 position,
                 action: "read",
@@ -621,8 +715,8 @@ impl EthercatBus {
         with_group!(g, g => {
             let sd = g.subdevice(md, position as usize).map_err(bus_err("drive lookup"))?;
             match value {
-                Some(v) => async_io::block_on(sd.sdo_write(index, sub, v)).map(|_| None).map_err(err),
-                None => async_io::block_on(sd.sdo_read::<u32>(index, sub)).map(Some).map_err(err),
+                Some(v) => block_on(sd.sdo_write(index, sub, v)).map(|_| None).map_err(err),
+                None => block_on(sd.sdo_read::<u32>(index, sub)).map(Some).map_err(err),
             }
         })
     }
@@ -736,13 +830,13 @@ impl EthercatBus {
                 // if some dropped to SAFE-OP (watchdog), acknowledge; if
                 // the segment does not answer or was reset, re-initialise.
                 match self.tx_rx() {
-                    Ok(r) if r.all_op() && r.working_counter == self.expected_wkc => {
+                    Ok(r) if r.all_op() && r.working_counter() == self.expected_wkc => {
                         self.state = BusState::Running;
                         self.consecutive_bad = 0;
                         Ok(())
                     }
                     Ok(r)
-                        if r.subdevice_states
+                        if r.states()
                             .iter()
                             .all(|s| matches!(s, SubDeviceState::SafeOp | SubDeviceState::Op)) =>
                     {
@@ -769,13 +863,13 @@ impl EthercatBus {
         for d in &self.config.drives {
             with_group!(g, g => {
                 let sd = g.subdevice(md, d.position as usize).map_err(bus_err("drive lookup"))?;
-                let status: u16 = async_io::block_on(sd.register_read(0x0130u16)).map_err(bus_err("AL status read"))?;
+                let status: u16 = block_on(sd.register_read(0x0130u16)).map_err(bus_err("AL status read"))?;
                 if status & 0x0F != OP_STATE || status & 0x10 != 0 {
                     // ethercrab's group transitions do not set the
                     // acknowledge bit: write it ourselves, then ask for OP.
                     let current = status & 0x0F;
-                    async_io::block_on(sd.register_write(0x0120u16, current | 0x10)).map_err(bus_err("AL acknowledge"))?;
-                    async_io::block_on(sd.register_write(0x0120u16, OP_STATE)).map_err(bus_err("AL request OP"))?;
+                    block_on(sd.register_write(0x0120u16, current | 0x10)).map_err(bus_err("AL acknowledge"))?;
+                    block_on(sd.register_write(0x0120u16, OP_STATE)).map_err(bus_err("AL request OP"))?;
                     acked += 1;
                 }
             });
@@ -791,8 +885,8 @@ impl EthercatBus {
         };
         with_group!(g, g => {
             let Ok(sd) = g.subdevice(md, position as usize) else { return (0, 0) };
-            let s: u16 = async_io::block_on(sd.register_read(0x0130u16)).unwrap_or(0);
-            let c: u16 = async_io::block_on(sd.register_read(0x0134u16)).unwrap_or(0);
+            let s: u16 = block_on(sd.register_read(0x0130u16)).unwrap_or(0);
+            let c: u16 = block_on(sd.register_read(0x0134u16)).unwrap_or(0);
             (s, c)
         })
     }
@@ -878,7 +972,10 @@ impl DriveBus for EthercatBus {
             }
         }
         let resp = match self.tx_rx() {
-            Ok(r) => r,
+            Ok(r) => {
+                self.pending_dc_time_ns = r.dc_system_time_ns();
+                r
+            }
             Err(ethercrab::error::Error::Timeout(_)) => {
                 return self.bad_cycle(
                     BusError::Timeout {
@@ -897,7 +994,7 @@ impl DriveBus for EthercatBus {
         // A drive that is not in OP does not follow its targets: report it
         // at once (no ride-through).
         for (k, d) in self.config.drives.iter().enumerate() {
-            let st = resp.subdevice_states.get(d.position as usize).copied();
+            let st = resp.states().get(d.position as usize).copied();
             if st != Some(SubDeviceState::Op) {
                 let axis = AxisId::from_index(k).expect("index < 18");
                 self.state = BusState::DriveNotOperational;
@@ -912,11 +1009,11 @@ impl DriveBus for EthercatBus {
                 });
             }
         }
-        if resp.working_counter != self.expected_wkc {
+        if resp.working_counter() != self.expected_wkc {
             return self.bad_cycle(
                 BusError::WorkingCounter {
                     expected: self.expected_wkc,
-                    got: resp.working_counter,
+                    got: resp.working_counter(),
                 },
                 feedback,
             );
@@ -938,5 +1035,16 @@ impl DriveBus for EthercatBus {
 
     fn cycle_period_s(&self) -> f64 {
         self.config.cycle_period_s
+    }
+
+    /// With DC drift compensation: the move of the next wake-up that keeps
+    /// the frame `dc_sync0_lead_us` before SYNC0 (see [`crate::dc`]); the
+    /// controller only advances when this is called, so exchanges outside
+    /// the paced loop (enable, disable) do not wind it up.
+    fn cycle_correction_ns(&mut self, wake_latency_ns: u64) -> i64 {
+        match self.pending_dc_time_ns.take() {
+            Some(t) => self.phase_lock.update(t, wake_latency_ns).correction_ns,
+            None => 0,
+        }
     }
 }

@@ -6,14 +6,17 @@
 
 mod backend;
 pub mod config;
+pub mod dc;
 mod error;
+mod executor;
 mod image;
 pub mod links;
 pub mod transport;
 
 pub use backend::{BusState, CycleStats, EthercatBus, MAX_PDI, MAX_SUBDEVICES};
 pub use config::{CurrentSource, DriveSlot, EthercatConfig, PdoEntry};
+pub use dc::{DcCycle, DcPhaseLock};
 pub use error::EthercatError;
 pub use image::ImageLayout;
-pub use links::{EmulatedLink, LinkFaults, RawSocketLink};
+pub use links::{EmulatedLink, LinkFaults, ManualClock, RawSocketLink};
 pub use transport::{Link, Transport, TransportCounts};
