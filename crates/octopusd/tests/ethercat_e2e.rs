@@ -261,3 +261,59 @@ fn link_down_for_a_second_faults_safely_and_recovers_by_reset() {
     let (ok_exit, err) = sigterm(&mut r.daemon);
     assert!(ok_exit, "{err}");
 }
+
+#[test]
+fn a_drive_fault_mid_walk_over_ethercat_holds_and_recovers_by_reset() {
+    // Leg 5 actuator 1 faults the first time the simulator behind the
+    // emulated drives sees leg 5 loaded mid-step; the fault reaches the
+    // daemon as the drive's CiA 402 status word over EtherCAT.
+    let sc = std::env::temp_dir().join(format!("octopusd-ecat-df-{}.toml", std::process::id()));
+    std::fs::write(
+        &sc,
+        "name = \"flat-drive-fault\"\nseed = 1\n[[faults]]\nkind = \"drive-fault\"\n\
+         at_s = 0.0\nwhen = \"stance\"\nleg = 5\nactuator = 1\nerror_code = 0x7500\n",
+    )
+    .unwrap();
+    let Some(mut r) = rig("f", sc.to_str().unwrap()) else {
+        let _ = std::fs::remove_file(&sc);
+        return;
+    };
+    let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
+    ok(&mut c, Request::Enable);
+    wait_until(&mut c, "enabled", 30.0, |s| s["mode"] == "home");
+    ok(&mut c, Request::Stand);
+    wait_until(&mut c, "standing", 60.0, |s| s["mode"] == "standing");
+    ok(
+        &mut c,
+        Request::Walk {
+            steps: 4,
+            stride_m: None,
+            heading_deg: 0.0,
+        },
+    );
+    wait_until(&mut c, "drive fault", 120.0, |s| {
+        s["fault"]
+            .as_str()
+            .is_some_and(|f| f.contains("drive_fault"))
+    });
+    let s = status(&mut c);
+    assert_eq!(s["mode"], "fault", "{s}");
+    assert!(s["fault"].as_str().unwrap().contains("12"), "{s}");
+    // Motion is refused; the daemon keeps serving.
+    assert!(!c.call(&Request::Stand).unwrap().ok);
+    // The cause clears with the fault reset the enable sequence pulses over
+    // the bus: reset-fault recovers, the walk stays halted, sit brings it home.
+    ok(&mut c, Request::ResetFault);
+    wait_until(&mut c, "re-enabled, halted", 30.0, |s| {
+        s["fault"].is_null() && s["mode"] == "halted"
+    });
+    ok(&mut c, Request::Sit);
+    wait_until(&mut c, "home", 120.0, |s| {
+        assert!(s["fault"].is_null(), "{s}");
+        s["mode"] == "home"
+    });
+    c.release().unwrap();
+    let (ok_exit, err) = sigterm(&mut r.daemon);
+    assert!(ok_exit && err.contains("flight recorder"), "{err}");
+    let _ = std::fs::remove_file(&sc);
+}
