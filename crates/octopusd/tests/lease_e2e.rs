@@ -355,8 +355,50 @@ fn a_deliberate_release_is_no_link_loss() {
 
 // ---- TCP and the pre-shared key ----
 
+/// A non-loopback IPv4 address to bind: the machine's own, or else one on a
+/// veth pair this test creates (root) and removes when dropped.
+struct TestAddr {
+    ip: IpAddr,
+    dummy: Option<String>,
+}
+
+impl Drop for TestAddr {
+    fn drop(&mut self) {
+        if let Some(d) = &self.dummy {
+            let _ = Command::new("ip").args(["link", "del", d]).status();
+        }
+    }
+}
+
+fn test_addr(tag: &str, host: u8) -> Option<TestAddr> {
+    if let Some(ip) = global_ip() {
+        return Some(TestAddr { ip, dummy: None });
+    }
+    let name = format!("octd{tag}{}", std::process::id() % 10_000);
+    let cidr = format!("198.51.100.{host}/32");
+    let run = |args: &[&str]| {
+        Command::new("ip")
+            .args(args)
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false)
+    };
+    // A veth pair (dummy interfaces need a module CI machines may lack);
+    // deleting one end deletes both.
+    let peer = format!("{name}p");
+    if !run(&["link", "add", &name, "type", "veth", "peer", "name", &peer]) {
+        return None;
+    }
+    run(&["link", "set", &peer, "up"]);
+    let t = TestAddr {
+        ip: format!("198.51.100.{host}").parse().unwrap(),
+        dummy: Some(name.clone()),
+    };
+    (run(&["addr", "add", &cidr, "dev", &name]) && run(&["link", "set", &name, "up"])).then_some(t)
+}
+
 /// A non-loopback IPv4 address of this machine, if it has one.
-fn non_loopback_ip() -> Option<IpAddr> {
+fn global_ip() -> Option<IpAddr> {
     let out = Command::new("ip")
         .args(["-o", "-4", "addr", "show", "scope", "global"])
         .output()
@@ -394,11 +436,13 @@ const KEY: &str = "a-pre-shared-key-of-more-than-16-bytes";
 
 #[test]
 fn non_loopback_tcp_needs_an_owner_only_key_file() {
-    let Some(ip) = non_loopback_ip() else {
-        eprintln!("SKIP: this machine has no non-loopback IPv4 address to bind");
+    let Some(t) = test_addr("k", 7) else {
+        eprintln!(
+            "SKIP: no non-loopback IPv4 address to bind, and no veth pair to put one on (needs root)"
+        );
         return;
     };
-    let addr = free_addr(ip).to_string();
+    let addr = free_addr(t.ip).to_string();
     let err = refused_at_start("nokey", &["--tcp", &addr]);
     assert!(
         err.contains("not a loopback address") && err.contains("--auth-token-file"),
@@ -448,11 +492,13 @@ fn tcp(addr: SocketAddr) -> BufReader<TcpStream> {
 
 #[test]
 fn non_loopback_tcp_refuses_the_unauthenticated_and_serves_the_key_holder() {
-    let Some(ip) = non_loopback_ip() else {
-        eprintln!("SKIP: this machine has no non-loopback IPv4 address to bind");
+    let Some(t) = test_addr("a", 8) else {
+        eprintln!(
+            "SKIP: no non-loopback IPv4 address to bind, and no veth pair to put one on (needs root)"
+        );
         return;
     };
-    let addr = free_addr(ip);
+    let addr = free_addr(t.ip);
     let dir = test_dir("keyed");
     let key = key_file(&dir, KEY, 0o600);
     let mut d = start(
