@@ -363,11 +363,24 @@ impl EthercatBus {
         // retries: they would stall the cyclic exchange); start over from
         // INIT a few times before giving up.
         let mut attempt = 1;
+        let mut first: Option<String> = None;
         loop {
             match bus.bring_up() {
                 Ok(()) => return Ok(bus),
-                Err(e) if attempt < bus.config.startup_attempts && e.is_timeout() => attempt += 1,
-                Err(e) => return Err(bus.with_link_counts(e)),
+                Err(e) if attempt < bus.config.startup_attempts && e.is_timeout() => {
+                    first.get_or_insert_with(|| e.to_string());
+                    attempt += 1;
+                }
+                Err(e) => {
+                    let mut e = bus.with_link_counts(e);
+                    // Name the attempts, so a start-up that failed once and
+                    // then differently is told from one that failed alike.
+                    if let (EthercatError::Bus { message, .. }, Some(f)) = (&mut e, &first) {
+                        message
+                            .push_str(&format!("; attempt {attempt}, the first failed with: {f}"));
+                    }
+                    return Err(e);
+                }
             }
         }
     }
