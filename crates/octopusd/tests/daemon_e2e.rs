@@ -442,6 +442,16 @@ fn a_drive_fault_in_stance_mid_walk_puts_the_swing_legs_down_and_dumps_the_fligh
     // The injected fault clears at once, so reset-fault recovers; the walk
     // stays halted (no stale plan resumes) and the way on is sit.
     ok(&mut c, Request::ResetFault);
+    // The status snapshot is published every 20 cycles: wait for one
+    // taken after the reset before requiring no fault.
+    let t0 = Instant::now();
+    while !status(&mut c)["fault"].is_null() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "reset-fault did not clear it"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
     wait_mode(&mut c, "halted", 10.0);
     ok(&mut c, Request::Sit);
     wait_mode(&mut c, "home", 60.0);
