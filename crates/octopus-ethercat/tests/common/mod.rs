@@ -33,6 +33,13 @@ pub fn test_config() -> EthercatConfig {
         // it; the 1 s link-down test still does.
         sm_watchdog_ms: 500,
         dc_static_sync_iterations: 100,
+        // One start-up over veth failed in about seven full-suite runs, with
+        // a PDU timeout after all three attempts (6600 frames, one reply late
+        // and one missing). A single late or lost reply anywhere in start-up
+        // is retried fine (checked at frames 10 to 7000 over veth), so this
+        // was the shared machine stalling more than once; five attempts ride
+        // that out. The start-up error now names the first failure too.
+        startup_attempts: 5,
         ..EthercatConfig::default()
     }
 }
