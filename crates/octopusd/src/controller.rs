@@ -998,13 +998,28 @@ impl Controller {
         }
     }
 
+    /// Each leg's phase for operators: while faulted, a leg that was
+    /// swinging is shown as held, or as placing down while it is lowered.
+    fn leg_names(&self) -> [&'static str; LEG_COUNT] {
+        std::array::from_fn(|i| {
+            let p = self.phases[i];
+            if !matches!(self.mode, Mode::Fault | Mode::EStop) || !p.is_swinging() {
+                phase_name(p)
+            } else if self.place_down[i].is_some() {
+                "placing-down"
+            } else {
+                "held"
+            }
+        })
+    }
+
     /// The state for operators.
     pub fn snapshot(&self, body_position_m: Option<[f64; 3]>) -> Snapshot {
         Snapshot {
             cycle: self.cycle,
             time_s: self.cycle as f64 * self.dt_s,
             mode: self.mode_name(),
-            legs: self.phases.map(phase_name),
+            legs: self.leg_names(),
             motion: self.motion,
             fault: self.fault.map(|f| f.cause),
             fault_where: self.fault.and_then(|f| f.location),

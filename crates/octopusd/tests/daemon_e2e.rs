@@ -439,6 +439,19 @@ fn a_drive_fault_in_stance_mid_walk_puts_the_swing_legs_down_and_dumps_the_fligh
         (b[1] - before[1]).abs() < 0.02,
         "body dropped: {before:?} -> {b:?}"
     );
+    // No leg is shown swinging: the swinging tripod is being put down or holds.
+    let legs: Vec<&str> = held["legs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l.as_str().unwrap())
+        .collect();
+    assert!(
+        legs.iter()
+            .all(|l| ["stance", "held", "placing-down"].contains(l))
+            && legs.iter().filter(|l| **l != "stance").count() == 3,
+        "{legs:?}"
+    );
     // The injected fault clears at once, so reset-fault recovers; the walk
     // stays halted (no stale plan resumes) and the way on is sit.
     ok(&mut c, Request::ResetFault);
