@@ -13,7 +13,7 @@ mod ring;
 mod schema;
 mod writer;
 
-pub use reader::{LogContents, ReadError, read_log};
+pub use reader::{LogContents, LogItem, LogReader, ReadError, read_log};
 pub use record::{AXES, CycleRecord, EventRecord, LEGS, MAX_EVENTS, TruthRecord};
 pub use ring::{TelemetryConsumer, TelemetryProducer, channel};
 pub use schema::{CycleMsg, EventMsg, file_descriptor_set};
