@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use octopus_telemetry::{CycleMsg, LogContents};
+use octopus_telemetry::{CycleMsg, EventMsg, LogContents};
 
 /// Daemon mode code of "drives enabled, the gait runs" (see docs/telemetry.md).
 pub const MODE_ENABLED: u32 = 2;
@@ -224,101 +224,6 @@ fn four(mut v: Vec<f64>) -> [f64; 4] {
     [mean, quantile(&v, 0.5), quantile(&v, 0.99), v[v.len() - 1]]
 }
 
-/// True onsets of the contact `pred` for leg `i`: indices where it starts
-/// after at least [`ONSET_SETTLE_S`] without it.
-fn onsets(cycles: &[CycleMsg], i: usize, pred: impl Fn(u32) -> bool) -> Vec<usize> {
-    let mut out = Vec::new();
-    let mut last_on: Option<f64> = None;
-    let mut prev = true; // a contact present in the first record has no onset
-    for (k, c) in cycles.iter().enumerate() {
-        let Some(tc) = c.has_truth.then(|| at(&c.true_contact, i)).flatten() else {
-            continue;
-        };
-        let on = pred(tc);
-        if on && !prev && last_on.is_none_or(|t| c.time_s - t >= ONSET_SETTLE_S) {
-            out.push(k);
-        }
-        if on {
-            last_on = Some(c.time_s);
-        }
-        prev = on;
-    }
-    out
-}
-
-/// Whether records are missing anywhere in `[from_s, to_s]` (a step between
-/// consecutive records longer than 1.5 periods).
-fn gap_within(cycles: &[CycleMsg], period_s: f64, from_s: f64, to_s: f64) -> bool {
-    let k = cycles.partition_point(|c| c.time_s < from_s);
-    cycles[k.saturating_sub(1)..]
-        .windows(2)
-        .take_while(|w| w[0].time_s <= to_s)
-        .any(|w| w[1].time_s - w[0].time_s > 1.5 * period_s)
-}
-
-fn latency(
-    cycles: &[CycleMsg],
-    period_s: f64,
-    log: &LogContents,
-    leg: u8,
-    kind: &str,
-    pred: impl Fn(u32) -> bool + Copy,
-) -> Latency {
-    let i = (leg - 1) as usize;
-    let on = onsets(cycles, i, pred);
-    let events: Vec<&octopus_telemetry::EventMsg> = log
-        .events
-        .iter()
-        .filter(|e| e.leg == leg as u32 && e.kind == kind)
-        .collect();
-    let mut used = vec![false; events.len()];
-    let mut lat = Latency::default();
-    for (n, &k) in on.iter().enumerate() {
-        let t0 = cycles[k].time_s;
-        let t_next = on.get(n + 1).map_or(f64::INFINITY, |&j| cycles[j].time_s);
-        let t_prev = cycles[k.saturating_sub(1)].time_s;
-        let matched = (0..events.len()).find(|&j| {
-            !used[j]
-                && events[j].time_s >= t0
-                && events[j].time_s < t_next
-                && events[j].time_s - t0 <= MATCH_WINDOW_S
-        });
-        // Until the event, or through the whole window when there is none.
-        let until = match matched {
-            Some(j) => events[j].time_s,
-            None => (t0 + MATCH_WINDOW_S).min(t_next),
-        };
-        if let Some(j) = matched {
-            used[j] = true;
-        }
-        let log_ends_early = matched.is_none() && cycles.last().is_some_and(|c| c.time_s < until);
-        if log_ends_early || gap_within(cycles, period_s, t_prev, until) {
-            lat.in_gaps += 1;
-            continue;
-        }
-        lat.onsets += 1;
-        if let Some(j) = matched {
-            lat.latencies_s.push(events[j].time_s - t0);
-        }
-    }
-    let by_cycle: BTreeMap<u64, &CycleMsg> = cycles.iter().map(|c| (c.cycle, c)).collect();
-    for (j, e) in events.iter().enumerate() {
-        if used[j] {
-            continue;
-        }
-        let truly = by_cycle
-            .get(&e.cycle)
-            .and_then(|c| c.has_truth.then(|| at(&c.true_contact, i)).flatten())
-            .is_some_and(pred);
-        if truly {
-            lat.events_in_contact += 1;
-        } else {
-            lat.false_events += 1;
-        }
-    }
-    lat
-}
-
 fn error_stats(axis: &'static str, phase: &'static str, mut e: Vec<f64>) -> Option<ErrorStats> {
     if e.is_empty() {
         return None;
@@ -342,153 +247,391 @@ fn error_stats(axis: &'static str, phase: &'static str, mut e: Vec<f64>) -> Opti
     })
 }
 
-/// Computes every summary number from the log's cycles and events.
-pub fn analyze(log: &LogContents) -> RunStats {
-    let cycles = &log.cycles;
-    let mut s = RunStats {
-        cycles: cycles.len(),
-        truncated: log.truncated.clone(),
-        ..Default::default()
-    };
-    let (Some(first), Some(last)) = (cycles.first(), cycles.last()) else {
-        return s;
-    };
-    s.cycle_range = (first.cycle, last.cycle);
-    s.duration_s = last.time_s - first.time_s;
-    for e in &log.events {
-        *s.event_counts.entry(e.kind.clone()).or_default() += 1;
+/// [`Analyzer::contact`] code of a cycle without truth for that leg.
+const NO_CONTACT: u8 = u8::MAX;
+/// [`Analyzer::contact`] code of a true contact value that does not fit a
+/// byte (never written by the simulator; none of the codes 1–3 tested).
+const OTHER_CONTACT: u8 = u8::MAX - 1;
+
+/// The true contact of leg `i` in `c` as a one-byte code (see [`NO_CONTACT`]).
+fn contact_code(c: &CycleMsg, i: usize) -> u8 {
+    match c.has_truth.then(|| at(&c.true_contact, i)).flatten() {
+        None => NO_CONTACT,
+        Some(v) => u8::try_from(v)
+            .ok()
+            .filter(|&b| b < OTHER_CONTACT)
+            .unwrap_or(OTHER_CONTACT),
     }
-    // Body motion from the truth.
-    let truth: Vec<&CycleMsg> = cycles
-        .iter()
-        .filter(|c| c.has_truth && c.body_position_m.len() == 3)
-        .collect();
-    s.has_truth = !truth.is_empty();
-    if let (Some(a), Some(b)) = (truth.first(), truth.last()) {
-        let d: [f64; 3] = std::array::from_fn(|k| b.body_position_m[k] - a.body_position_m[k]);
-        s.body_displacement_m = Some(d);
-        s.distance_forward_m = Some(-d[2]);
-        s.path_length_m = Some(
-            truth
-                .windows(2)
-                .map(|w| {
-                    let dx = w[1].body_position_m[0] - w[0].body_position_m[0];
-                    let dz = w[1].body_position_m[2] - w[0].body_position_m[2];
-                    dx.hypot(dz)
-                })
-                .sum(),
-        );
+}
+
+/// True onsets of the contact `pred` for leg `i`: indices where it starts
+/// after at least [`ONSET_SETTLE_S`] without it.
+fn onsets(t: &[f64], contact: &[[u8; 6]], i: usize, pred: impl Fn(u32) -> bool) -> Vec<usize> {
+    let mut out = Vec::new();
+    let mut last_on: Option<f64> = None;
+    let mut prev = true; // a contact present in the first record has no onset
+    for (k, (&tk, codes)) in t.iter().zip(contact).enumerate() {
+        if codes[i] == NO_CONTACT {
+            continue;
+        }
+        let on = pred(u32::from(codes[i]));
+        if on && !prev && last_on.is_none_or(|t0| tk - t0 >= ONSET_SETTLE_S) {
+            out.push(k);
+        }
+        if on {
+            last_on = Some(tk);
+        }
+        prev = on;
     }
-    let t: Vec<f64> = cycles.iter().map(|c| c.time_s).collect();
-    let period_s = crate::signal::median_step_s(&t).unwrap_or(0.0);
-    // Per leg.
-    let touch = |c: u32| c == 1 || c == 2;
-    let side = |c: u32| c == 3;
-    for leg in 1..=6u8 {
-        let i = (leg - 1) as usize;
-        let count = |k: &str| {
-            log.events
-                .iter()
-                .filter(|e| e.leg == leg as u32 && e.kind == k)
-                .count()
-        };
-        let heights: Vec<f64> = log
-            .events
-            .iter()
-            .filter(|e| e.leg == leg as u32 && e.kind == "gait_touchdown" && e.value.is_finite())
-            .map(|e| e.value)
-            .collect();
-        let supported: Vec<f64> = truth
-            .iter()
-            .filter(|c| at(&c.true_contact, i).is_some_and(touch))
-            .filter_map(|c| at(&c.true_foot_y_m, i))
-            .collect();
-        s.legs.push(LegStats {
-            leg,
-            touchdowns: count("touchdown"),
-            obstacles: count("obstacle"),
-            retries: count("blocked_retry"),
-            final_true_contact: truth.last().and_then(|c| at(&c.true_contact, i)),
-            climb_m: supported
-                .first()
-                .map(|y0| supported.iter().map(|y| y - y0).fold(0.0, f64::max)),
-            touchdown_height_range_m: (!heights.is_empty()).then(|| {
-                heights.iter().copied().fold(f64::MIN, f64::max)
-                    - heights.iter().copied().fold(f64::MAX, f64::min)
-            }),
-            touchdown_latency: latency(cycles, period_s, log, leg, "touchdown", touch),
-            obstacle_latency: latency(cycles, period_s, log, leg, "obstacle", side),
-        });
+    out
+}
+
+/// Whether records are missing anywhere in `[from_s, to_s]` (a step between
+/// consecutive records longer than 1.5 periods).
+fn gap_within(t: &[f64], period_s: f64, from_s: f64, to_s: f64) -> bool {
+    let k = t.partition_point(|&tk| tk < from_s);
+    t[k.saturating_sub(1)..]
+        .windows(2)
+        .take_while(|w| w[0] <= to_s)
+        .any(|w| w[1] - w[0] > 1.5 * period_s)
+}
+
+/// Per leg: the first supported true foot height and the highest rise above it.
+#[derive(Debug, Clone, Copy, Default)]
+struct Climb {
+    first_m: Option<f64>,
+    rise_m: f64,
+}
+
+/// Computes [`RunStats`] while the log streams by, one cycle at a time.
+///
+/// It keeps per cycle only what cannot be summed up on the way: the time
+/// stamp, the cycle number and the true contacts (for the detection
+/// latencies, one byte per leg), the wake-up and compute times (medians
+/// and percentiles) and the force estimation errors (exact percentiles),
+/// about 180 bytes per cycle with truth instead of the 3.7 KB of a decoded
+/// cycle. Everything else is a running sum, extreme or last value.
+#[derive(Debug)]
+pub(crate) struct Analyzer {
+    t: Vec<f64>,
+    cycle: Vec<u64>,
+    contact: Vec<[u8; 6]>,
+    wake_latency_us: Vec<f32>,
+    compute_us: Vec<f32>,
+    /// Estimated minus true force per axis, stance and swing (N).
+    force_error_n: [[Vec<f64>; 2]; 3],
+    /// The previous cycle's mode, time and number.
+    prev: Option<(u32, f64, u64)>,
+    first: Option<(u64, f64)>,
+    /// Body position of the first and the previous cycle with truth (m).
+    first_body_m: Option<[f64; 3]>,
+    last_body_m: Option<[f64; 3]>,
+    path_length_m: f64,
+    final_true_contact: [Option<u32>; 6],
+    climb: [Climb; 6],
+    mode_time_s: BTreeMap<&'static str, f64>,
+    cycle_gaps: u64,
+    prev_fault: u32,
+    faults: Vec<FaultSpan>,
+    overruns: u32,
+    dropped: u64,
+    events_lost: u64,
+}
+
+impl Default for Analyzer {
+    fn default() -> Self {
+        Analyzer {
+            t: Vec::new(),
+            cycle: Vec::new(),
+            contact: Vec::new(),
+            wake_latency_us: Vec::new(),
+            compute_us: Vec::new(),
+            force_error_n: Default::default(),
+            prev: None,
+            first: None,
+            first_body_m: None,
+            last_body_m: None,
+            // An empty f64 sum is −0.0, as the summed path always was.
+            path_length_m: -0.0,
+            final_true_contact: [None; 6],
+            climb: [Climb::default(); 6],
+            mode_time_s: BTreeMap::new(),
+            cycle_gaps: 0,
+            prev_fault: 0,
+            faults: Vec::new(),
+            overruns: 0,
+            dropped: 0,
+            events_lost: 0,
+        }
     }
-    // Estimation error, drives enabled, truth present.
-    let mut err: [[Vec<f64>; 2]; 3] = Default::default();
-    for c in cycles
-        .iter()
-        .filter(|c| c.has_truth && c.mode == MODE_ENABLED)
-    {
-        for i in 0..6 {
-            let Some(tc) = at(&c.true_contact, i) else {
-                continue;
-            };
-            let phase = usize::from(tc == 0);
-            for (a, (est, tru)) in [
-                (&c.force_x_n, &c.true_force_x_n),
-                (&c.force_y_n, &c.true_force_y_n),
-                (&c.force_z_n, &c.true_force_z_n),
-            ]
-            .into_iter()
-            .enumerate()
-            {
-                if let (Some(e), Some(t)) = (at(est, i), at(tru, i))
-                    && e.is_finite()
-                    && t.is_finite()
+}
+
+impl Analyzer {
+    /// Takes in the next cycle of the log (file order).
+    pub(crate) fn push(&mut self, c: &CycleMsg) {
+        self.t.push(c.time_s);
+        self.cycle.push(c.cycle);
+        self.contact
+            .push(std::array::from_fn(|i| contact_code(c, i)));
+        self.wake_latency_us.push(c.wake_latency_us);
+        self.compute_us.push(c.compute_us);
+        self.first.get_or_insert((c.cycle, c.time_s));
+        // Body motion and final contacts from the truth.
+        if c.has_truth && c.body_position_m.len() == 3 {
+            let b: [f64; 3] = std::array::from_fn(|k| c.body_position_m[k]);
+            if let Some(a) = self.last_body_m {
+                let dx = b[0] - a[0];
+                let dz = b[2] - a[2];
+                self.path_length_m += dx.hypot(dz);
+            }
+            self.first_body_m.get_or_insert(b);
+            self.last_body_m = Some(b);
+            let touch = |c: u32| c == 1 || c == 2;
+            for i in 0..6 {
+                self.final_true_contact[i] = at(&c.true_contact, i);
+                if at(&c.true_contact, i).is_some_and(touch)
+                    && let Some(y) = at(&c.true_foot_y_m, i)
                 {
-                    err[a][phase].push(e - t);
+                    let climb = &mut self.climb[i];
+                    let y0 = *climb.first_m.get_or_insert(y);
+                    climb.rise_m = f64::max(climb.rise_m, y - y0);
                 }
             }
         }
-    }
-    for (a, name) in ["x", "y", "z"].into_iter().enumerate() {
-        for (p, phase) in ["stance", "swing"].into_iter().enumerate() {
-            if let Some(e) = error_stats(name, phase, std::mem::take(&mut err[a][p])) {
-                s.force_error.push(e);
+        // Estimation error, drives enabled, truth present.
+        if c.has_truth && c.mode == MODE_ENABLED {
+            for i in 0..6 {
+                let Some(tc) = at(&c.true_contact, i) else {
+                    continue;
+                };
+                let phase = usize::from(tc == 0);
+                for (a, (est, tru)) in [
+                    (&c.force_x_n, &c.true_force_x_n),
+                    (&c.force_y_n, &c.true_force_y_n),
+                    (&c.force_z_n, &c.true_force_z_n),
+                ]
+                .into_iter()
+                .enumerate()
+                {
+                    if let (Some(e), Some(t)) = (at(est, i), at(tru, i))
+                        && e.is_finite()
+                        && t.is_finite()
+                    {
+                        self.force_error_n[a][phase].push(e - t);
+                    }
+                }
             }
         }
-    }
-    // Loop timing.
-    s.loop_stats = LoopStats {
-        period_s,
-        wake_latency_us: four(cycles.iter().map(|c| c.wake_latency_us as f64).collect()),
-        compute_us: four(cycles.iter().map(|c| c.compute_us as f64).collect()),
-        overruns: cycles.iter().map(|c| c.overruns).max().unwrap_or(0),
-        compute_over_period: cycles
-            .iter()
-            .filter(|c| period_s > 0.0 && c.compute_us as f64 * 1e-6 > period_s)
-            .count(),
-    };
-    // Modes, faults, drops.
-    for w in cycles.windows(2) {
-        *s.mode_time_s.entry(mode_name(w[0].mode)).or_default() += w[1].time_s - w[0].time_s;
-        s.cycle_gaps += w[1].cycle.saturating_sub(w[0].cycle + 1);
-    }
-    let mut prev = 0;
-    for c in cycles {
+        // Modes, gaps, faults, drops.
+        if let Some((mode, t0, cycle)) = self.prev {
+            *self.mode_time_s.entry(mode_name(mode)).or_default() += c.time_s - t0;
+            self.cycle_gaps += c.cycle.saturating_sub(cycle + 1);
+        }
+        self.prev = Some((c.mode, c.time_s, c.cycle));
         if c.fault != 0 {
-            if c.fault != prev {
-                s.faults.push(FaultSpan {
+            if c.fault != self.prev_fault {
+                self.faults.push(FaultSpan {
                     code: c.fault,
                     name: fault_name(c.fault),
                     from_s: c.time_s,
                     cycles: 0,
                 });
             }
-            if let Some(f) = s.faults.last_mut() {
+            if let Some(f) = self.faults.last_mut() {
                 f.cycles += 1;
             }
         }
-        prev = c.fault;
+        self.prev_fault = c.fault;
+        self.overruns = self.overruns.max(c.overruns);
+        self.dropped = self.dropped.max(c.dropped);
+        self.events_lost += u64::from(c.events_lost);
     }
-    s.dropped = cycles.iter().map(|c| c.dropped).max().unwrap_or(0);
-    s.events_lost = cycles.iter().map(|c| c.events_lost as u64).sum();
-    s
+
+    /// Cycles taken in so far.
+    pub(crate) fn cycles(&self) -> usize {
+        self.t.len()
+    }
+
+    /// Every summary number, from the cycles taken in and the log's
+    /// `events` (all of them, file order).
+    pub(crate) fn finish(mut self, events: &[EventMsg], truncated: Option<String>) -> RunStats {
+        let mut s = RunStats {
+            cycles: self.t.len(),
+            truncated,
+            ..Default::default()
+        };
+        let (Some((first_cycle, first_t)), Some((_, last_t, last_cycle))) = (self.first, self.prev)
+        else {
+            return s;
+        };
+        s.cycle_range = (first_cycle, last_cycle);
+        s.duration_s = last_t - first_t;
+        for e in events {
+            *s.event_counts.entry(e.kind.clone()).or_default() += 1;
+        }
+        s.has_truth = self.first_body_m.is_some();
+        if let (Some(a), Some(b)) = (self.first_body_m, self.last_body_m) {
+            let d: [f64; 3] = std::array::from_fn(|k| b[k] - a[k]);
+            s.body_displacement_m = Some(d);
+            s.distance_forward_m = Some(-d[2]);
+            s.path_length_m = Some(self.path_length_m);
+        }
+        let period_s = crate::signal::median_step_s(&self.t).unwrap_or(0.0);
+        // The cycle records the events point at (the last record of that
+        // number, should a number repeat), for the latencies.
+        let wanted: std::collections::HashSet<u64> = events.iter().map(|e| e.cycle).collect();
+        let mut by_cycle: std::collections::HashMap<u64, usize> = Default::default();
+        for (k, c) in self.cycle.iter().enumerate() {
+            if wanted.contains(c) {
+                by_cycle.insert(*c, k);
+            }
+        }
+        let cols = Columns {
+            t: &self.t,
+            contact: &self.contact,
+            by_cycle: &by_cycle,
+            period_s,
+            events,
+        };
+        // Per leg.
+        let touch = |c: u32| c == 1 || c == 2;
+        let side = |c: u32| c == 3;
+        for leg in 1..=6u8 {
+            let i = (leg - 1) as usize;
+            let count = |k: &str| {
+                events
+                    .iter()
+                    .filter(|e| e.leg == leg as u32 && e.kind == k)
+                    .count()
+            };
+            let heights: Vec<f64> = events
+                .iter()
+                .filter(|e| {
+                    e.leg == leg as u32 && e.kind == "gait_touchdown" && e.value.is_finite()
+                })
+                .map(|e| e.value)
+                .collect();
+            let climb = self.climb[i];
+            s.legs.push(LegStats {
+                leg,
+                touchdowns: count("touchdown"),
+                obstacles: count("obstacle"),
+                retries: count("blocked_retry"),
+                final_true_contact: self.final_true_contact[i],
+                climb_m: climb.first_m.map(|_| climb.rise_m),
+                touchdown_height_range_m: (!heights.is_empty()).then(|| {
+                    heights.iter().copied().fold(f64::MIN, f64::max)
+                        - heights.iter().copied().fold(f64::MAX, f64::min)
+                }),
+                touchdown_latency: cols.latency(leg, "touchdown", touch),
+                obstacle_latency: cols.latency(leg, "obstacle", side),
+            });
+        }
+        for (a, name) in ["x", "y", "z"].into_iter().enumerate() {
+            for (p, phase) in ["stance", "swing"].into_iter().enumerate() {
+                if let Some(e) =
+                    error_stats(name, phase, std::mem::take(&mut self.force_error_n[a][p]))
+                {
+                    s.force_error.push(e);
+                }
+            }
+        }
+        s.loop_stats = LoopStats {
+            period_s,
+            wake_latency_us: four(self.wake_latency_us.iter().map(|&v| v as f64).collect()),
+            compute_us: four(self.compute_us.iter().map(|&v| v as f64).collect()),
+            overruns: self.overruns,
+            compute_over_period: self
+                .compute_us
+                .iter()
+                .filter(|&&c| period_s > 0.0 && c as f64 * 1e-6 > period_s)
+                .count(),
+        };
+        s.mode_time_s = self.mode_time_s;
+        s.faults = self.faults;
+        s.dropped = self.dropped;
+        s.cycle_gaps = self.cycle_gaps;
+        s.events_lost = self.events_lost;
+        s
+    }
+}
+
+/// The per-cycle columns the detection latencies are measured on.
+struct Columns<'a> {
+    t: &'a [f64],
+    contact: &'a [[u8; 6]],
+    /// Cycle number → index, for the cycles events name.
+    by_cycle: &'a std::collections::HashMap<u64, usize>,
+    period_s: f64,
+    events: &'a [EventMsg],
+}
+
+impl Columns<'_> {
+    fn latency(&self, leg: u8, kind: &str, pred: impl Fn(u32) -> bool + Copy) -> Latency {
+        let t = self.t;
+        let i = (leg - 1) as usize;
+        let on = onsets(t, self.contact, i, pred);
+        let events: Vec<&EventMsg> = self
+            .events
+            .iter()
+            .filter(|e| e.leg == leg as u32 && e.kind == kind)
+            .collect();
+        let mut used = vec![false; events.len()];
+        let mut lat = Latency::default();
+        for (n, &k) in on.iter().enumerate() {
+            let t0 = t[k];
+            let t_next = on.get(n + 1).map_or(f64::INFINITY, |&j| t[j]);
+            let t_prev = t[k.saturating_sub(1)];
+            let matched = (0..events.len()).find(|&j| {
+                !used[j]
+                    && events[j].time_s >= t0
+                    && events[j].time_s < t_next
+                    && events[j].time_s - t0 <= MATCH_WINDOW_S
+            });
+            // Until the event, or through the whole window when there is none.
+            let until = match matched {
+                Some(j) => events[j].time_s,
+                None => (t0 + MATCH_WINDOW_S).min(t_next),
+            };
+            if let Some(j) = matched {
+                used[j] = true;
+            }
+            let log_ends_early = matched.is_none() && t.last().is_some_and(|&tl| tl < until);
+            if log_ends_early || gap_within(t, self.period_s, t_prev, until) {
+                lat.in_gaps += 1;
+                continue;
+            }
+            lat.onsets += 1;
+            if let Some(j) = matched {
+                lat.latencies_s.push(events[j].time_s - t0);
+            }
+        }
+        for (j, e) in events.iter().enumerate() {
+            if used[j] {
+                continue;
+            }
+            let truly = self
+                .by_cycle
+                .get(&e.cycle)
+                .map(|&k| self.contact[k][i])
+                .filter(|&code| code != NO_CONTACT)
+                .is_some_and(|code| pred(u32::from(code)));
+            if truly {
+                lat.events_in_contact += 1;
+            } else {
+                lat.false_events += 1;
+            }
+        }
+        lat
+    }
+}
+
+/// Computes every summary number from the log's cycles and events (a log
+/// read whole; [`crate::generate`] computes the same while streaming).
+pub fn analyze(log: &LogContents) -> RunStats {
+    let mut a = Analyzer::default();
+    for c in &log.cycles {
+        a.push(c);
+    }
+    a.finish(&log.events, log.truncated.clone())
 }

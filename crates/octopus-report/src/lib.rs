@@ -21,9 +21,10 @@ pub mod plot;
 pub mod signal;
 mod summary;
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use octopus_telemetry::{CycleMsg, EventMsg, LogContents};
+use octopus_telemetry::{CycleMsg, EventMsg, LogContents, LogItem, LogReader};
 
 pub use analysis::{
     ErrorStats, FaultSpan, Latency, LegStats, LoopStats, MATCH_WINDOW_S, MODE_ENABLED,
@@ -131,14 +132,28 @@ pub fn report_dir_for(log: &Path) -> PathBuf {
 /// Writes the report of `log` into `out_dir` (created if needed): every
 /// figure of [`planned_figures`] and [`SUMMARY_FILE`]. A truncated log is
 /// reported up to where it could be read, and the summary says so.
+///
+/// The log is streamed ([`LogReader`]): of each cycle only what the summary
+/// and the figures need is kept, in compact columns (see [`Collector`]),
+/// so memory grows by a few hundred bytes per cycle, not by the 3.7 KB of
+/// a decoded cycle.
 pub fn generate(
     log: &Path,
     out_dir: &Path,
     opts: &ReportOptions,
 ) -> Result<ReportSummary, ReportError> {
     opts.validate()?;
-    let contents = octopus_telemetry::read_log(log)?;
-    generate_from(&contents, log, out_dir, opts)
+    let mut reader = LogReader::open(log)?;
+    let mut collector = Collector::new(opts);
+    for item in reader.by_ref() {
+        match item {
+            LogItem::Cycle(c) => collector.push_cycle(&c),
+            LogItem::Event(e) => collector.push_event(e),
+        }
+    }
+    let metadata = reader.metadata().clone();
+    let truncated = reader.finish()?;
+    collector.write(log, &metadata, truncated, out_dir)
 }
 
 /// [`generate`] for a log already read (`log` names it in the summary).
@@ -149,99 +164,213 @@ pub fn generate_from(
     opts: &ReportOptions,
 ) -> Result<ReportSummary, ReportError> {
     opts.validate()?;
-    if contents.cycles.is_empty() {
-        return Err(ReportError::Empty {
-            file: log.to_path_buf(),
-        });
+    let mut collector = Collector::new(opts);
+    for c in &contents.cycles {
+        collector.push_cycle(c);
     }
-    let stats = analyze(contents);
-    std::fs::create_dir_all(out_dir).map_err(|source| ReportError::Io {
-        path: out_dir.to_path_buf(),
-        source,
-    })?;
-    let cycles: Vec<&CycleMsg> = contents
-        .cycles
-        .iter()
-        .filter(|c| {
-            opts.time_window_s
-                .is_none_or(|(a, b)| c.time_s >= a && c.time_s <= b)
-        })
-        .collect();
-    let events: Vec<&EventMsg> = contents
-        .events
-        .iter()
-        .filter(|e| {
-            opts.time_window_s
-                .is_none_or(|(a, b)| e.time_s >= a && e.time_s <= b)
-        })
-        .collect();
-    let t: Vec<f64> = cycles.iter().map(|c| c.time_s).collect();
-    let period = signal::median_step_s(&t).unwrap_or(0.0);
-    let data = Data {
-        breaks: t
-            .iter()
-            .enumerate()
-            .map(|(k, &tk)| k > 0 && tk - t[k - 1] > GAP_PERIODS * period)
-            .collect(),
-        t,
-        cycles,
-        events,
-        has_truth: stats.has_truth,
-    };
-    let mut figures = Vec::new();
-    for kind in planned_figures(opts) {
-        let fig = build_figure(&data, kind, opts);
-        let path = out_dir.join(kind.file_name());
-        let png = plot::render(&fig, opts.width_px, opts.height_px).map_err(|reason| {
-            ReportError::Render {
-                figure: kind.file_name(),
-                reason,
-            }
-        })?;
-        std::fs::write(&path, png).map_err(|source| ReportError::Io {
-            path: path.clone(),
-            source,
-        })?;
-        figures.push(FigureFile {
-            kind,
-            title: fig.title,
-            path,
-        });
+    for e in &contents.events {
+        collector.push_event(e.clone());
     }
-    let summary_path = out_dir.join(SUMMARY_FILE);
-    let md = summary::markdown(log, contents, &stats, &figures, opts);
-    std::fs::write(&summary_path, md).map_err(|source| ReportError::Io {
-        path: summary_path.clone(),
-        source,
-    })?;
-    Ok(ReportSummary {
-        log: log.to_path_buf(),
-        out_dir: out_dir.to_path_buf(),
-        summary_path,
-        figures,
-        stats,
-    })
+    collector.write(log, &contents.metadata, contents.truncated.clone(), out_dir)
 }
 
 /// A step between records longer than this many periods breaks the curves.
 const GAP_PERIODS: f64 = 5.0;
 
+/// A plotted per-leg quantity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Quantity {
+    /// Measured foot position on an axis (m).
+    Foot(Axis),
+    /// Estimated foot force on an axis (N).
+    Force(Axis),
+    /// True foot force on an axis (N).
+    TrueForce(Axis),
+    /// Motor current of an actuator (A); the index is the actuator's,
+    /// 0–17, not a leg's.
+    Current,
+}
+
+impl Quantity {
+    fn of(self, c: &CycleMsg) -> &Vec<f64> {
+        match self {
+            Quantity::Foot(Axis::X) => &c.foot_x_m,
+            Quantity::Foot(Axis::Y) => &c.foot_y_m,
+            Quantity::Foot(Axis::Z) => &c.foot_z_m,
+            Quantity::Force(Axis::X) => &c.force_x_n,
+            Quantity::Force(Axis::Y) => &c.force_y_n,
+            Quantity::Force(Axis::Z) => &c.force_z_n,
+            Quantity::TrueForce(Axis::X) => &c.true_force_x_n,
+            Quantity::TrueForce(Axis::Y) => &c.true_force_y_n,
+            Quantity::TrueForce(Axis::Z) => &c.true_force_z_n,
+            Quantity::Current => &c.current_a,
+        }
+    }
+}
+
+/// What a report keeps of a log while it streams by: the summary's
+/// [`analysis::Analyzer`], the events, and, for the cycles in the plotted
+/// time window, the time stamp and one `f64` column per plotted curve
+/// (22 columns, 176 bytes per cycle, with the default options).
+///
+/// The columns stay at full rate and in `f64`: the acceleration figures
+/// smooth and differentiate every sample, and [`plot::render`] decimates
+/// each curve to the image width only once its length (which sets the
+/// buckets) is known, so the figures come out exactly as from the whole
+/// decoded log.
+struct Collector<'o> {
+    opts: &'o ReportOptions,
+    analyzer: analysis::Analyzer,
+    events: Vec<EventMsg>,
+    /// Time stamps of the plotted cycles (s).
+    t: Vec<f64>,
+    /// The plotted columns, by quantity and leg or actuator index.
+    columns: BTreeMap<(Quantity, usize), Vec<f64>>,
+}
+
+impl<'o> Collector<'o> {
+    fn new(opts: &'o ReportOptions) -> Self {
+        let mut columns = BTreeMap::new();
+        for &a in &opts.axes {
+            for &leg in &opts.legs {
+                let i = (leg - 1) as usize;
+                for q in [
+                    Quantity::Foot(a),
+                    Quantity::Force(a),
+                    Quantity::TrueForce(a),
+                ] {
+                    columns.insert((q, i), Vec::new());
+                }
+            }
+        }
+        for &leg in &opts.current_legs {
+            for k in 0..3 {
+                columns.insert((Quantity::Current, (leg as usize - 1) * 3 + k), Vec::new());
+            }
+        }
+        Collector {
+            opts,
+            analyzer: analysis::Analyzer::default(),
+            events: Vec::new(),
+            t: Vec::new(),
+            columns,
+        }
+    }
+
+    fn in_window(&self, t_s: f64) -> bool {
+        self.opts
+            .time_window_s
+            .is_none_or(|(a, b)| t_s >= a && t_s <= b)
+    }
+
+    fn push_cycle(&mut self, c: &CycleMsg) {
+        self.analyzer.push(c);
+        if !self.in_window(c.time_s) {
+            return;
+        }
+        self.t.push(c.time_s);
+        for (&(q, i), col) in &mut self.columns {
+            col.push(q.of(c).get(i).copied().unwrap_or(f64::NAN));
+        }
+    }
+
+    fn push_event(&mut self, e: EventMsg) {
+        self.events.push(e);
+    }
+
+    /// Analyses what was collected and writes the figures and the summary.
+    fn write(
+        self,
+        log: &Path,
+        metadata: &BTreeMap<String, String>,
+        truncated: Option<String>,
+        out_dir: &Path,
+    ) -> Result<ReportSummary, ReportError> {
+        let opts = self.opts;
+        if self.analyzer.cycles() == 0 {
+            return Err(ReportError::Empty {
+                file: log.to_path_buf(),
+            });
+        }
+        let stats = self.analyzer.finish(&self.events, truncated);
+        std::fs::create_dir_all(out_dir).map_err(|source| ReportError::Io {
+            path: out_dir.to_path_buf(),
+            source,
+        })?;
+        let events: Vec<&EventMsg> = self
+            .events
+            .iter()
+            .filter(|e| {
+                opts.time_window_s
+                    .is_none_or(|(a, b)| e.time_s >= a && e.time_s <= b)
+            })
+            .collect();
+        let t = self.t;
+        let period = signal::median_step_s(&t).unwrap_or(0.0);
+        let data = Data {
+            breaks: t
+                .iter()
+                .enumerate()
+                .map(|(k, &tk)| k > 0 && tk - t[k - 1] > GAP_PERIODS * period)
+                .collect(),
+            t,
+            columns: self.columns,
+            events,
+            has_truth: stats.has_truth,
+        };
+        let mut figures = Vec::new();
+        for kind in planned_figures(opts) {
+            let fig = build_figure(&data, kind, opts);
+            let path = out_dir.join(kind.file_name());
+            let png = plot::render(&fig, opts.width_px, opts.height_px).map_err(|reason| {
+                ReportError::Render {
+                    figure: kind.file_name(),
+                    reason,
+                }
+            })?;
+            std::fs::write(&path, png).map_err(|source| ReportError::Io {
+                path: path.clone(),
+                source,
+            })?;
+            figures.push(FigureFile {
+                kind,
+                title: fig.title,
+                path,
+            });
+        }
+        let summary_path = out_dir.join(SUMMARY_FILE);
+        let md = summary::markdown(log, metadata, &self.events, &stats, &figures, opts);
+        std::fs::write(&summary_path, md).map_err(|source| ReportError::Io {
+            path: summary_path.clone(),
+            source,
+        })?;
+        Ok(ReportSummary {
+            log: log.to_path_buf(),
+            out_dir: out_dir.to_path_buf(),
+            summary_path,
+            figures,
+            stats,
+        })
+    }
+}
+
 struct Data<'a> {
-    cycles: Vec<&'a CycleMsg>,
     /// Records missing before this one: curves break here.
     breaks: Vec<bool>,
     events: Vec<&'a EventMsg>,
     t: Vec<f64>,
+    columns: BTreeMap<(Quantity, usize), Vec<f64>>,
     has_truth: bool,
 }
 
 impl Data<'_> {
-    /// One per-leg (or per-axis) value of every cycle, NaN where absent.
-    fn column(&self, f: impl Fn(&CycleMsg) -> &Vec<f64>, i: usize) -> Vec<f64> {
-        self.cycles
-            .iter()
-            .map(|c| f(c).get(i).copied().unwrap_or(f64::NAN))
-            .collect()
+    /// One per-leg (or per-actuator) value of every plotted cycle, NaN
+    /// where absent.
+    fn column(&self, q: Quantity, i: usize) -> &[f64] {
+        self.columns
+            .get(&(q, i))
+            .map(Vec::as_slice)
+            .expect("Collector::new makes a column for every plotted curve")
     }
 
     /// Detector marks for `leg` placed on the curve `y` (sampled at `self.t`).
@@ -265,30 +394,6 @@ impl Data<'_> {
                 })
             })
             .collect()
-    }
-}
-
-fn foot(a: Axis) -> fn(&CycleMsg) -> &Vec<f64> {
-    match a {
-        Axis::X => |c| &c.foot_x_m,
-        Axis::Y => |c| &c.foot_y_m,
-        Axis::Z => |c| &c.foot_z_m,
-    }
-}
-
-fn force(a: Axis) -> fn(&CycleMsg) -> &Vec<f64> {
-    match a {
-        Axis::X => |c| &c.force_x_n,
-        Axis::Y => |c| &c.force_y_n,
-        Axis::Z => |c| &c.force_z_n,
-    }
-}
-
-fn true_force(a: Axis) -> fn(&CycleMsg) -> &Vec<f64> {
-    match a {
-        Axis::X => |c| &c.true_force_x_n,
-        Axis::Y => |c| &c.true_force_y_n,
-        Axis::Z => |c| &c.true_force_z_n,
     }
 }
 
@@ -323,16 +428,20 @@ fn build_figure(d: &Data, kind: FigureKind, opts: &ReportOptions) -> Figure {
             for &leg in &opts.legs {
                 let i = (leg - 1) as usize;
                 let color = LEG_COLORS[i];
-                let mut y = d.column(foot(a), i);
-                if matches!(kind, FigureKind::FootAcceleration(_)) {
-                    y = signal::acceleration(&d.t, &y, opts.accel_smoothing_s);
-                }
-                markers.extend(d.markers(leg, &y, color));
+                let y = d.column(Quantity::Foot(a), i);
+                let acc;
+                let y = if matches!(kind, FigureKind::FootAcceleration(_)) {
+                    acc = signal::acceleration(&d.t, y, opts.accel_smoothing_s);
+                    &acc[..]
+                } else {
+                    y
+                };
+                markers.extend(d.markers(leg, y, color));
                 lines.push(Line {
                     label: format!("leg {leg}"),
                     color,
                     dashed: false,
-                    points: pts(&y),
+                    points: pts(y),
                 });
             }
             if matches!(kind, FigureKind::FootPosition(_)) {
@@ -358,20 +467,20 @@ fn build_figure(d: &Data, kind: FigureKind, opts: &ReportOptions) -> Figure {
             for &leg in &opts.legs {
                 let i = (leg - 1) as usize;
                 let color = LEG_COLORS[i];
-                let y = d.column(force(a), i);
-                markers.extend(d.markers(leg, &y, color));
+                let y = d.column(Quantity::Force(a), i);
+                markers.extend(d.markers(leg, y, color));
                 lines.push(Line {
                     label: format!("leg {leg} estimated"),
                     color,
                     dashed: false,
-                    points: pts(&y),
+                    points: pts(y),
                 });
                 if d.has_truth {
                     lines.push(Line {
                         label: format!("leg {leg} true (simulator)"),
                         color,
                         dashed: true,
-                        points: pts(&d.column(true_force(a), i)),
+                        points: pts(d.column(Quantity::TrueForce(a), i)),
                     });
                 }
             }
@@ -385,20 +494,17 @@ fn build_figure(d: &Data, kind: FigureKind, opts: &ReportOptions) -> Figure {
         }
         FigureKind::MotorCurrents(leg) => {
             let base = (leg as usize - 1) * 3;
-            let mut first = Vec::new();
             for (k, &color) in ACTUATOR_COLORS.iter().enumerate() {
-                let y = d.column(|c| &c.current_a, base + k);
-                if k == 0 {
-                    first = y.clone();
-                }
+                let y = d.column(Quantity::Current, base + k);
                 lines.push(Line {
                     label: format!("I{} (actuator {})", k + 1, k + 1),
                     color,
                     dashed: false,
-                    points: pts(&y),
+                    points: pts(y),
                 });
             }
-            markers.extend(d.markers(leg, &first, plotters::style::RGBColor(0, 0, 0)));
+            let first = d.column(Quantity::Current, base);
+            markers.extend(d.markers(leg, first, plotters::style::RGBColor(0, 0, 0)));
             (
                 format!("Motor currents of leg {leg}"),
                 "current (A)".to_string(),

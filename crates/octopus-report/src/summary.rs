@@ -3,7 +3,9 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use octopus_telemetry::LogContents;
+use std::collections::BTreeMap;
+
+use octopus_telemetry::EventMsg;
 
 use crate::analysis::{Latency, RunStats};
 use crate::{FigureFile, ReportOptions};
@@ -59,10 +61,12 @@ fn latency_row(out: &mut String, leg: u8, l: &Latency) {
     );
 }
 
-/// The whole summary text.
+/// The whole summary text: `metadata` and `events` (all of them, file
+/// order) are the log's.
 pub fn markdown(
     log: &Path,
-    contents: &LogContents,
+    metadata: &BTreeMap<String, String>,
+    events: &[EventMsg],
     s: &RunStats,
     figures: &[FigureFile],
     opts: &ReportOptions,
@@ -93,9 +97,9 @@ pub fn markdown(
             s.cycles, s.cycle_range.0, s.cycle_range.1
         );
     }
-    if !contents.metadata.is_empty() {
+    if !metadata.is_empty() {
         let _ = writeln!(o, "| metadata | value |\n|---|---|");
-        for (k, v) in &contents.metadata {
+        for (k, v) in metadata {
             let _ = writeln!(o, "| {k} | {} |", v.replace('|', "\\|"));
         }
         o.push('\n');
@@ -284,8 +288,7 @@ pub fn markdown(
             );
         }
     }
-    let fault_events: Vec<String> = contents
-        .events
+    let fault_events: Vec<String> = events
         .iter()
         .filter(|e| FAULT_EVENTS.contains(&e.kind.as_str()))
         .map(|e| {
