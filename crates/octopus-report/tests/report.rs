@@ -5,8 +5,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use octopus_report::{FigureKind, ReportError, ReportOptions, generate, planned_figures};
-use octopus_telemetry::{CycleRecord, EventRecord, LogWriter, TruthRecord};
+use octopus_report::{
+    FigureKind, ReportError, ReportOptions, analyze, generate, generate_from, planned_figures,
+};
+use octopus_telemetry::{CycleRecord, EventRecord, LogWriter, TruthRecord, read_log};
+
+mod legacy;
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("octopus-report-{}-{name}", std::process::id()));
@@ -409,5 +413,71 @@ fn a_log_without_truth_reports_what_the_robot_knows_and_says_what_it_cannot() {
     assert!(md.contains("distance walked: unknown (no simulator truth"));
     assert!(md.contains("latencies cannot be measured"));
     assert!(md.contains("the estimate cannot be checked"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The streamed report states the numbers the analysis of the whole decoded
+/// log did before streaming ([`legacy::analyze`]), and writes the same
+/// summary and figures as [`generate_from`] over the decoded log: on the
+/// synthetic run (truth, drops, a fault), a cut copy of a longer one, a run
+/// without truth, and with a plotted time window.
+#[test]
+fn streaming_the_log_changes_no_number_summary_or_figure() {
+    let dir = temp_dir("streaming");
+    let full = dir.join("run.mcap");
+    write_log(&full, synthetic_records().into_iter());
+    let long = dir.join("long.mcap");
+    write_log(
+        &long,
+        (0..6000)
+            .map(|i| synthetic_record(i % N))
+            .enumerate()
+            .map(|(k, mut r)| {
+                r.cycle = k as u64;
+                r.time_s = k as f64 * 1e-3;
+                r
+            }),
+    );
+    let bytes = std::fs::read(&long).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let no_truth = dir.join("robot.mcap");
+    write_log(
+        &no_truth,
+        (0..1500).map(|i| {
+            let mut r = synthetic_record(i);
+            r.truth = None;
+            r
+        }),
+    );
+    let window = ReportOptions {
+        time_window_s: Some((0.9, 2.1)),
+        ..small()
+    };
+    for (log, opts) in [
+        (&full, small()),
+        (&cut, small()),
+        (&no_truth, small()),
+        (&full, window),
+    ] {
+        let contents = read_log(log).unwrap();
+        let reference = legacy::analyze(&contents);
+        assert!(reference.cycles > 0);
+        assert_eq!(analyze(&contents), reference, "{}", log.display());
+        let streamed = generate(log, &dir.join("streamed"), &opts).unwrap();
+        assert_eq!(streamed.stats, reference, "{}", log.display());
+        let whole = generate_from(&contents, log, &dir.join("whole"), &opts).unwrap();
+        let read = |p: &Path| std::fs::read(p).unwrap();
+        assert_eq!(read(&streamed.summary_path), read(&whole.summary_path));
+        assert_eq!(streamed.figures.len(), whole.figures.len());
+        for (a, b) in streamed.figures.iter().zip(&whole.figures) {
+            assert_eq!(a.title, b.title);
+            assert!(
+                read(&a.path) == read(&b.path),
+                "{} differs",
+                a.path.display()
+            );
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
