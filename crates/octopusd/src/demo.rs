@@ -246,13 +246,26 @@ fn walk_with(args: &DemoArgs, client: &mut LeasedClient) -> Result<()> {
     Ok(())
 }
 
+/// Prints what the run did. Streams the log (a long demo log is hundreds
+/// of MB decoded): keeps the first and last cycle and counts the events.
 fn summarize(log: &Path) -> Result<()> {
-    let c = octopus_telemetry::read_log(log)?;
-    let count = |k: &str| c.events.iter().filter(|e| e.kind == k).count();
-    let first = c.cycles.first();
-    let last = c.cycles.last();
-    println!("log: {} ({} cycles)", log.display(), c.cycles.len());
-    if let (Some(f), Some(l)) = (first, last)
+    use octopus_telemetry::{LogItem, LogReader};
+    let mut reader = LogReader::open(log)?;
+    let (mut first, mut last) = (None, None);
+    let mut counts = std::collections::BTreeMap::<String, usize>::new();
+    for item in reader.by_ref() {
+        match item {
+            LogItem::Cycle(c) if first.is_none() => first = Some(c),
+            LogItem::Cycle(c) => last = Some(c),
+            LogItem::Event(e) => *counts.entry(e.kind).or_default() += 1,
+        }
+    }
+    let cycles = reader.cycles_read();
+    reader.finish()?;
+    let last = last.as_ref().or(first.as_ref());
+    let count = |k: &str| counts.get(k).copied().unwrap_or(0);
+    println!("log: {} ({cycles} cycles)", log.display());
+    if let (Some(f), Some(l)) = (first.as_ref(), last)
         && l.has_truth
         && f.has_truth
     {
