@@ -211,7 +211,9 @@ impl Quantity {
 /// What a report keeps of a log while it streams by: the summary's
 /// [`analysis::Analyzer`], the events, and, for the cycles in the plotted
 /// time window, the time stamp and one `f64` column per plotted curve
-/// (22 columns, 176 bytes per cycle, with the default options).
+/// (22 columns, 176 bytes per cycle, with the default options; a column
+/// that is NaN throughout, as the true forces of a log without simulator
+/// truth, is never allocated).
 ///
 /// The columns stay at full rate and in `f64`: the acceleration figures
 /// smooth and differentiate every sample, and [`plot::render`] decimates
@@ -268,10 +270,19 @@ impl<'o> Collector<'o> {
         if !self.in_window(c.time_s) {
             return;
         }
-        self.t.push(c.time_s);
         for (&(q, i), col) in &mut self.columns {
-            col.push(q.of(c).get(i).copied().unwrap_or(f64::NAN));
+            let v = q.of(c).get(i).copied().unwrap_or(f64::NAN);
+            // A column that has been all NaN so far stays unallocated: the
+            // true forces of a robot's log (no simulator) cost nothing.
+            if col.is_empty() {
+                if v.is_nan() {
+                    continue;
+                }
+                col.resize(self.t.len(), f64::NAN);
+            }
+            col.push(v);
         }
+        self.t.push(c.time_s);
     }
 
     fn push_event(&mut self, e: EventMsg) {
@@ -306,6 +317,10 @@ impl<'o> Collector<'o> {
             })
             .collect();
         let t = self.t;
+        let mut columns = self.columns;
+        for col in columns.values_mut() {
+            col.resize(t.len(), f64::NAN);
+        }
         let period = signal::median_step_s(&t).unwrap_or(0.0);
         let data = Data {
             breaks: t
@@ -314,7 +329,7 @@ impl<'o> Collector<'o> {
                 .map(|(k, &tk)| k > 0 && tk - t[k - 1] > GAP_PERIODS * period)
                 .collect(),
             t,
-            columns: self.columns,
+            columns,
             events,
             has_truth: stats.has_truth,
         };
