@@ -1,5 +1,6 @@
 //! Cost of a report for a 60 s log (60 000 cycles at 1 kHz, truth present):
-//! reading the log (the baseline every report pays), the analysis, the
+//! reading the log whole and streaming it (the baseline every report
+//! pays), the analysis, the
 //! acceleration filter, one figure, and the whole report.
 
 use std::collections::BTreeMap;
@@ -68,6 +69,18 @@ fn log_path() -> &'static PathBuf {
 fn read_log_baseline(b: divan::Bencher) {
     let p = log_path();
     b.bench(|| octopus_telemetry::read_log(p).unwrap().cycles.len());
+}
+
+/// The streaming reader the report now uses: every message decoded, none kept.
+#[divan::bench]
+fn stream_log_baseline(b: divan::Bencher) {
+    let p = log_path();
+    b.bench(|| {
+        octopus_telemetry::LogReader::open(p)
+            .unwrap()
+            .filter(|item| matches!(item, octopus_telemetry::LogItem::Cycle(_)))
+            .count()
+    });
 }
 
 #[divan::bench]
