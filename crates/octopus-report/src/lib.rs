@@ -134,9 +134,9 @@ pub fn report_dir_for(log: &Path) -> PathBuf {
 /// reported up to where it could be read, and the summary says so.
 ///
 /// The log is streamed ([`LogReader`]): of each cycle only what the summary
-/// and the figures need is kept, in compact columns (see [`Collector`]),
-/// so memory grows by a few hundred bytes per cycle, not by the 3.7 KB of
-/// a decoded cycle.
+/// and the figures need is kept, in compact columns (the exact medians and
+/// percentiles' inputs and one `f64` per plotted curve), so memory grows by
+/// a few hundred bytes per cycle, not by the 3.7 KB of a decoded cycle.
 pub fn generate(
     log: &Path,
     out_dir: &Path,
