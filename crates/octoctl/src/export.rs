@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
+use octopus_telemetry::{LogItem, LogReader};
 
 /// Arguments of `octoctl export`.
 #[derive(Debug, Args)]
@@ -16,9 +17,10 @@ pub struct ExportArgs {
     out: Option<PathBuf>,
 }
 
-/// Writes the CSV and says where.
+/// Writes the CSV and says where. The log is streamed, one cycle at a
+/// time ([`LogReader`]), so a long log does not have to fit in memory.
 pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
-    let log = octopus_telemetry::read_log(&args.log)?;
+    let mut log = LogReader::open(&args.log)?;
     let path = args
         .out
         .clone()
@@ -70,7 +72,10 @@ pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
     writeln!(f, "{}", header.join(","))?;
     let g = |v: &Vec<f64>, i: usize| v.get(i).map_or(String::new(), |x| format!("{x}"));
     let gu = |v: &Vec<u32>, i: usize| v.get(i).map_or(String::new(), |x| format!("{x}"));
-    for c in &log.cycles {
+    for item in log.by_ref() {
+        let LogItem::Cycle(c) = item else {
+            continue;
+        };
         let mut row = vec![
             c.cycle.to_string(),
             format!("{}", c.time_s),
@@ -110,14 +115,82 @@ pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
         writeln!(f, "{}", row.join(","))?;
     }
     f.flush()?;
-    writeln!(
-        out,
-        "wrote {} ({} cycles)",
-        path.display(),
-        log.cycles.len()
-    )?;
-    if let Some(t) = &log.truncated {
+    drop(f);
+    let cycles = log.cycles_read();
+    let truncated = match log.finish() {
+        Ok(t) => t,
+        Err(e) => {
+            // Not one cycle was readable: leave no CSV holding only a header.
+            let _ = std::fs::remove_file(&path);
+            return Err(e.into());
+        }
+    };
+    writeln!(out, "wrote {} ({cycles} cycles)", path.display())?;
+    if let Some(t) = &truncated {
         writeln!(out, "warning: the log is truncated: {t}")?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use octopus_telemetry::{CycleRecord, LogWriter};
+
+    use super::*;
+
+    fn write_log(path: &std::path::Path, n: u64) {
+        let mut w = LogWriter::create(path, &BTreeMap::new()).unwrap();
+        for i in 0..n {
+            let mut r = CycleRecord {
+                cycle: i,
+                time_s: i as f64 * 1e-3,
+                ..Default::default()
+            };
+            r.position_m[0] = i as f64;
+            w.write(&r).unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn every_cycle_becomes_a_row_and_a_cut_log_says_so() {
+        let dir = std::env::temp_dir().join(format!("octoctl-export-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("run.mcap");
+        write_log(&log, 5000);
+        let csv = dir.join("run.csv");
+        let args = ExportArgs {
+            log: log.clone(),
+            out: Some(csv.clone()),
+        };
+        let mut said = Vec::new();
+        run(&args, &mut said).unwrap();
+        let said = String::from_utf8(said).unwrap();
+        assert!(
+            said.contains("(5000 cycles)") && !said.contains("truncated"),
+            "{said}"
+        );
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let rows: Vec<&str> = text.lines().collect();
+        assert_eq!(rows.len(), 5001, "a header and one row per cycle");
+        assert!(rows[0].starts_with("cycle,time_s,"));
+        assert!(rows[4321].starts_with("4320,4.32,"), "{}", rows[4321]);
+
+        let bytes = std::fs::read(&log).unwrap();
+        let cut = dir.join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        let args = ExportArgs {
+            log: cut,
+            out: Some(csv.clone()),
+        };
+        let mut said = Vec::new();
+        run(&args, &mut said).unwrap();
+        let said = String::from_utf8(said).unwrap();
+        assert!(said.contains("warning: the log is truncated"), "{said}");
+        let rows = std::fs::read_to_string(&csv).unwrap().lines().count();
+        assert!(rows > 1 && rows < 5001, "{rows}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
