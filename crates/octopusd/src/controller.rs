@@ -387,17 +387,9 @@ impl Controller {
             ControlCommand::Stop => match self.mode {
                 // Stopping never needs anything but the drives enabled: it
                 // is accepted even while the link-lost latch blocks motion.
-                Mode::Enabled => match self.gait_state {
-                    GaitState::Walking | GaitState::Turning => {
-                        match self.gait.command(GaitCommand::Stop) {
-                            Ok(()) => {
-                                self.motion = Some("stop");
-                                Ok(())
-                            }
-                            Err(e) => self.refuse(gait_refusal(&e)),
-                        }
-                    }
-                    _ => Ok(()),
+                Mode::Enabled => match self.stop_walk() {
+                    Ok(()) => Ok(()),
+                    Err(e) => self.refuse(gait_refusal(&e)),
                 },
                 _ => Ok(()),
             },
@@ -447,13 +439,29 @@ impl Controller {
         }
         self.supervisor.hold_all();
         self.place_down = [None; LEG_COUNT];
+        self.halt_gait();
+        if self.mode != Mode::EStop {
+            self.mode = Mode::Fault;
+        }
+    }
+
+    /// Stops the motion in progress for a fault: the gait halts (a gait at
+    /// rest stays as it is).
+    fn halt_gait(&mut self) {
         if self.gait.halt_external() {
             self.motion = None;
             self.gait_state = self.gait.state();
         }
-        if self.mode != Mode::EStop {
-            self.mode = Mode::Fault;
+    }
+
+    /// A walk or turn in progress finishes its step into full stance and
+    /// stops; at rest there is nothing to stop.
+    fn stop_walk(&mut self) -> Result<(), GaitError> {
+        if matches!(self.gait_state, GaitState::Walking | GaitState::Turning) {
+            self.gait.command(GaitCommand::Stop)?;
+            self.motion = Some("stop");
         }
+        Ok(())
     }
 
     /// Latches `ev` in the fault machine (with the legs' current phases),
@@ -492,9 +500,8 @@ impl Controller {
         if r.gait == GaitReaction::FinishStepThenStop {
             self.link_stop_pending = true;
         }
-        if r.gait == GaitReaction::Halt && self.gait.halt_external() {
-            self.motion = None;
-            self.gait_state = self.gait.state();
+        if r.gait == GaitReaction::Halt {
+            self.halt_gait();
         }
         self.supervisor.hold_axes(&r.held_axes());
         for leg in 0..LEG_COUNT {
@@ -529,18 +536,15 @@ impl Controller {
                 ResetRefused::DriveStillFaulted { .. } => "a drive still reports a fault",
             });
         }
+        self.fault = None;
         self.pending_link_lost = false;
         self.link_stop_pending = false;
         self.place_down = [None; LEG_COUNT];
-        match self.mode {
-            Mode::Fault | Mode::EStop => {
-                self.fault = None;
-                self.pending_estop = false;
-                self.supervisor.release();
-                self.enablers = [Enabler::new(); AXIS_COUNT];
-                self.mode = Mode::Enabling { since: self.cycle };
-            }
-            _ => self.fault = None,
+        if matches!(self.mode, Mode::Fault | Mode::EStop) {
+            self.pending_estop = false;
+            self.supervisor.release();
+            self.enablers = [Enabler::new(); AXIS_COUNT];
+            self.mode = Mode::Enabling { since: self.cycle };
         }
         Ok(())
     }
@@ -759,11 +763,7 @@ impl Controller {
                 if self.link_stop_pending {
                     // Operator gone: finish the step into full stance, stop.
                     self.link_stop_pending = false;
-                    if matches!(self.gait_state, GaitState::Walking | GaitState::Turning)
-                        && self.gait.command(GaitCommand::Stop).is_ok()
-                    {
-                        self.motion = Some("stop");
-                    }
+                    let _ = self.stop_walk();
                 }
                 if self.reseed_pending && fk_ok {
                     // The drives may have moved while held, quick-stopped or
