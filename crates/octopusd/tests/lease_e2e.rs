@@ -253,11 +253,14 @@ fn a_second_client_is_read_only_but_may_always_stop() {
 
 #[test]
 fn heartbeats_keep_the_lease_over_many_timeouts() {
-    let mut d = start("heartbeat", &["--lease-timeout-s", "0.2"]);
+    // Lease timeouts here are 0.5 s, not less: with the other tests'
+    // daemons running flat out on a 2-core machine, a 0.2 s lease once
+    // expired between two heartbeats (sent every timeout/4) in a full run.
+    let mut d = start("heartbeat", &["--lease-timeout-s", "0.5"]);
     let mut a = Client::connect(&d.socket).unwrap().acquire_lease().unwrap();
-    assert_eq!(a.timeout_s(), 0.2);
+    assert_eq!(a.timeout_s(), 0.5);
     // Ten timeouts without a request of our own: the helper thread beats.
-    std::thread::sleep(Duration::from_secs(2));
+    std::thread::sleep(Duration::from_secs(5));
     assert_eq!(a.lost(), None);
     let s = status(&mut a);
     assert_eq!(s["lease"]["holder"], a.client_id());
@@ -269,11 +272,11 @@ fn heartbeats_keep_the_lease_over_many_timeouts() {
 
 #[test]
 fn lease_expiry_mid_walk_finishes_the_step_and_stops() {
-    let mut d = start("expiry", &["--lease-timeout-s", "0.3"]);
+    let mut d = start("expiry", &["--lease-timeout-s", "0.5"]);
     // A plain client with manual heartbeats, so the test decides when they stop.
     let mut c = Client::connect(&d.socket).unwrap();
     let r = ok(&mut c, Request::Lease);
-    assert_eq!(r.data.unwrap()["timeout_s"], 0.3);
+    assert_eq!(r.data.unwrap()["timeout_s"], 0.5);
     stand_up(&mut c);
     let walking = walk_a_step(&mut c);
     assert_eq!(walking["lease"]["links_lost"], 0);
@@ -307,7 +310,7 @@ fn lease_expiry_mid_walk_finishes_the_step_and_stops() {
     c.release().unwrap();
     let err = stop(&mut d);
     assert!(
-        err.contains("operator link lost") && err.contains("sent no heartbeat within 0.3 s"),
+        err.contains("operator link lost") && err.contains("sent no heartbeat within 0.5 s"),
         "{err}"
     );
 }
@@ -332,7 +335,7 @@ fn disconnect_mid_walk_finishes_the_step_and_stops() {
 
 #[test]
 fn a_deliberate_release_is_no_link_loss() {
-    let mut d = start("release", &["--lease-timeout-s", "0.3"]);
+    let mut d = start("release", &["--lease-timeout-s", "0.5"]);
     let mut obs = Client::connect(&d.socket).unwrap();
     let mut a = Client::connect(&d.socket).unwrap().acquire_lease().unwrap();
     stand_up(&mut a);
