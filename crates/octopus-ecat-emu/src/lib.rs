@@ -17,8 +17,10 @@ pub mod od;
 pub mod plant;
 pub mod segment;
 pub mod sii;
+pub mod veth;
 
 pub use drive::DriveConfig;
 pub use plant::{FaultSwitch, FollowerPlant};
 pub use segment::{Segment, SegmentStats};
 pub use sii::Identity;
+pub use veth::{VethError, VethPair};

@@ -6,45 +6,13 @@
 use octopus_bus::cia402::ControlWord;
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand, OperationMode};
 use octopus_ecat_emu::net::SegmentServer;
-use octopus_ecat_emu::{FollowerPlant, Segment};
+use octopus_ecat_emu::{FollowerPlant, Segment, VethPair};
 use octopus_ethercat::{EthercatBus, EthercatConfig};
 use octopus_robot::RobotDescription;
-use std::process::Command;
 use std::sync::{Arc, Mutex};
 
 fn main() {
     divan::main();
-}
-
-struct Veth(String);
-
-impl Veth {
-    fn create(tag: &str) -> Option<(Veth, String, String)> {
-        let id = std::process::id() % 100_000;
-        let (a, b) = (format!("ob{tag}{id}m"), format!("ob{tag}{id}s"));
-        let ip = |args: &[&str]| {
-            Command::new("ip")
-                .args(args)
-                .status()
-                .is_ok_and(|s| s.success())
-        };
-        let _ = Command::new("ip").args(["link", "del", &a]).output();
-        if !(ip(&["link", "add", &a, "type", "veth", "peer", "name", &b])
-            && ip(&["link", "set", &a, "up"])
-            && ip(&["link", "set", &b, "up"]))
-        {
-            eprintln!("SKIPPED: cannot create a veth pair (needs root)");
-            return None;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(200));
-        Some((Veth(a.clone()), a, b))
-    }
-}
-
-impl Drop for Veth {
-    fn drop(&mut self) {
-        let _ = Command::new("ip").args(["link", "del", &self.0]).status();
-    }
 }
 
 type Opener = fn(
@@ -54,13 +22,17 @@ type Opener = fn(
 ) -> Result<EthercatBus, octopus_ethercat::EthercatError>;
 
 fn bench_transport(bencher: divan::Bencher, tag: &str, open: Opener) {
-    let Some((_veth, main, sub)) = Veth::create(tag) else {
-        return;
+    let veth = match VethPair::create(&format!("ob{tag}")) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("SKIPPED: cannot create a veth pair: {e}");
+            return;
+        }
     };
     let desc = RobotDescription::octopus3();
     let plant = FollowerPlant::new(&desc, 0.8, 0.02);
     let segment = Arc::new(Mutex::new(Segment::for_robot(&desc, Box::new(plant))));
-    let _server = SegmentServer::start(&sub, segment).expect("serve");
+    let _server = SegmentServer::start(&veth.sub, segment).expect("serve");
     let config = EthercatConfig {
         pdu_timeout_us: 50_000,
         mailbox_timeout_ms: 1_000,
@@ -69,9 +41,9 @@ fn bench_transport(bencher: divan::Bencher, tag: &str, open: Opener) {
     };
     // The benchmark thread stays at normal priority: with SCHED_FIFO on it
     // both transports measured ~100 µs slower here (see the report).
-    let mut bus = match open(config, &desc, &main) {
+    let mut bus = match open(config, &desc, &veth.main) {
         Ok(b) => b,
-        Err(e) => panic!("start-up over {main}: {e}"),
+        Err(e) => panic!("start-up over {}: {e}", veth.main),
     };
     let mut fb = BusFeedback::default();
     let cmds: [DriveCommand; AXIS_COUNT] = std::array::from_fn(|_| DriveCommand {

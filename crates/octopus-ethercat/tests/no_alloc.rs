@@ -125,7 +125,7 @@ fn in_process_exchange_allocates_nothing_on_the_control_thread() {
 #[test]
 fn veth_exchange_allocates_nothing_on_the_control_and_transport_threads() {
     let _serial = serial();
-    let Some(veth) = Veth::create("a") else {
+    let Some(veth) = veth_pair("a") else {
         return;
     };
     octopus_ethercat::transport::set_fifo_priority(20);

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 #[test]
 fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
     let _serial = serial();
-    let Some(veth) = Veth::create("v") else {
+    let Some(veth) = veth_pair("v") else {
         return;
     };
     let desc = RobotDescription::octopus3();
@@ -59,7 +59,7 @@ fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
     }
 
     // Interface down for 1 s: sends fail, the bus reports the link down.
-    veth.set_main_up(false);
+    veth.set_main_up(false).expect("ip link set down");
     let t0 = Instant::now();
     let mut errors = Vec::new();
     while t0.elapsed() < Duration::from_secs(1) {
@@ -75,7 +75,7 @@ fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
         "{errors:?}"
     );
     assert_eq!(bus.state(), BusState::LinkLost);
-    veth.set_main_up(true);
+    veth.set_main_up(true).expect("ip link set up");
     let t1 = Instant::now();
     while bus.exchange(&csp([target; AXIS_COUNT]), &mut fb).is_err() {
         assert!(
@@ -117,7 +117,7 @@ fn a_late_reply_ends_ethercrabs_task_but_not_ours() {
     // dies, and that thread disturbed the next start-up on the machine
     // (a start-up PDU timeout, about one run in two under load).
     for ethercrab_task in [false, true] {
-        let Some(veth) = Veth::create(if ethercrab_task { "e" } else { "o" }) else {
+        let Some(veth) = veth_pair(if ethercrab_task { "e" } else { "o" }) else {
             return;
         };
         let (segment, _faults) = segment(&desc);

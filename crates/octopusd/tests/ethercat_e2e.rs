@@ -10,48 +10,17 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use octopus_client::{Call, Client, Request};
+use octopus_ecat_emu::VethPair;
 
-struct Veth {
-    main: String,
-    sub: String,
-}
-
-impl Veth {
-    fn create(tag: &str) -> Option<Veth> {
-        let id = std::process::id() % 10_000;
-        let (main, sub) = (format!("oe{tag}{id}a"), format!("oe{tag}{id}b"));
-        let ok = Command::new("ip")
-            .args(["link", "add", &main, "type", "veth", "peer", "name", &sub])
-            .status()
-            .map(|s| s.success())
-            .unwrap_or(false);
-        if !ok {
-            eprintln!("SKIP: cannot create a veth pair (needs root and iproute2)");
-            return None;
+/// A veth pair for one test, deleted when dropped; None, with the reason
+/// printed, where it cannot be made (not root).
+fn veth_pair(tag: &str) -> Option<VethPair> {
+    match VethPair::create(&format!("oe{tag}")) {
+        Ok(v) => Some(v),
+        Err(e) => {
+            eprintln!("SKIP: cannot create a veth pair: {e}");
+            None
         }
-        for i in [&main, &sub] {
-            Command::new("ip")
-                .args(["link", "set", i, "up"])
-                .status()
-                .ok();
-        }
-        Some(Veth { main, sub })
-    }
-
-    fn set(&self, up: bool) {
-        let state = if up { "up" } else { "down" };
-        Command::new("ip")
-            .args(["link", "set", &self.main, state])
-            .status()
-            .unwrap();
-    }
-}
-
-impl Drop for Veth {
-    fn drop(&mut self) {
-        let _ = Command::new("ip")
-            .args(["link", "del", &self.main])
-            .status();
     }
 }
 
@@ -76,7 +45,7 @@ fn sigterm(p: &mut Proc) -> (bool, String) {
 }
 
 struct Rig {
-    veth: Veth,
+    veth: VethPair,
     bus: Proc,
     daemon: Proc,
     socket: PathBuf,
@@ -90,7 +59,7 @@ impl Drop for Rig {
 }
 
 fn rig(tag: &str, scenario: &str) -> Option<Rig> {
-    let veth = Veth::create(tag)?;
+    let veth = veth_pair(tag)?;
     let dir = std::env::temp_dir().join(format!("octopusd-ecat-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -229,12 +198,12 @@ fn link_down_for_a_second_faults_safely_and_recovers_by_reset() {
     let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
     ok(&mut c, Request::Enable);
     wait_until(&mut c, "enabled", 30.0, |s| s["mode"] == "home");
-    r.veth.set(false);
+    r.veth.set_main_up(false).expect("ip link set down");
     std::thread::sleep(Duration::from_secs(1));
     wait_until(&mut c, "bus fault", 10.0, |s| s["fault"] == "bus_fault");
     // Motion is refused while faulted; the daemon keeps serving.
     assert!(!c.call(&Request::Stand).unwrap().ok);
-    r.veth.set(true);
+    r.veth.set_main_up(true).expect("ip link set up");
     // The backend re-initialises once frames flow; the operator clears the fault.
     let t0 = Instant::now();
     loop {

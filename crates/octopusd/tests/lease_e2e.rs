@@ -23,6 +23,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use octopus_client::{Call, Client, ErrorCode, Reply, Request};
+use octopus_ecat_emu::VethPair;
 
 struct Daemon {
     child: Child,
@@ -359,45 +360,32 @@ fn a_deliberate_release_is_no_link_loss() {
 // ---- TCP and the pre-shared key ----
 
 /// A non-loopback IPv4 address to bind: the machine's own, or else one on a
-/// veth pair this test creates (root) and removes when dropped.
+/// veth pair this test creates (root) and removes when dropped (dummy
+/// interfaces need a kernel module CI machines may lack).
 struct TestAddr {
     ip: IpAddr,
-    dummy: Option<String>,
-}
-
-impl Drop for TestAddr {
-    fn drop(&mut self) {
-        if let Some(d) = &self.dummy {
-            let _ = Command::new("ip").args(["link", "del", d]).status();
-        }
-    }
+    _pair: Option<VethPair>,
 }
 
 fn test_addr(tag: &str, host: u8) -> Option<TestAddr> {
     if let Some(ip) = global_ip() {
-        return Some(TestAddr { ip, dummy: None });
+        return Some(TestAddr { ip, _pair: None });
     }
-    let name = format!("octd{tag}{}", std::process::id() % 10_000);
-    let cidr = format!("198.51.100.{host}/32");
-    let run = |args: &[&str]| {
-        Command::new("ip")
-            .args(args)
-            .status()
-            .map(|s| s.success())
-            .unwrap_or(false)
-    };
-    // A veth pair (dummy interfaces need a module CI machines may lack);
-    // deleting one end deletes both.
-    let peer = format!("{name}p");
-    if !run(&["link", "add", &name, "type", "veth", "peer", "name", &peer]) {
-        return None;
-    }
-    run(&["link", "set", &peer, "up"]);
-    let t = TestAddr {
-        ip: format!("198.51.100.{host}").parse().unwrap(),
-        dummy: Some(name.clone()),
-    };
-    (run(&["addr", "add", &cidr, "dev", &name]) && run(&["link", "set", &name, "up"])).then_some(t)
+    let pair = VethPair::create(&format!("ol{tag}")).ok()?;
+    let added = Command::new("ip")
+        .args([
+            "addr",
+            "add",
+            &format!("198.51.100.{host}/32"),
+            "dev",
+            &pair.main,
+        ])
+        .status()
+        .is_ok_and(|s| s.success());
+    added.then(|| TestAddr {
+        ip: IpAddr::from([198, 51, 100, host]),
+        _pair: Some(pair),
+    })
 }
 
 /// A non-loopback IPv4 address of this machine, if it has one.

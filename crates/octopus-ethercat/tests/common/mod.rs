@@ -3,7 +3,7 @@
 
 use octopus_bus::cia402::ControlWord;
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand, OperationMode};
-use octopus_ecat_emu::{FaultSwitch, FollowerPlant, Segment};
+use octopus_ecat_emu::{FaultSwitch, FollowerPlant, Segment, VethPair};
 use octopus_ethercat::{EthercatBus, EthercatConfig, LinkFaults};
 use octopus_robot::RobotDescription;
 use std::sync::{Arc, Mutex};
@@ -104,78 +104,14 @@ pub fn run(
         .collect()
 }
 
-/// A veth pair created for one test and deleted when dropped. Both ends
-/// stay in the default namespace; only EtherCAT frames of this test use it.
-pub struct Veth {
-    /// The MainDevice end.
-    pub main: String,
-    /// The SubDevice (emulated segment) end.
-    pub sub: String,
-}
-
-fn ip(args: &[&str]) -> Result<(), String> {
-    let out = std::process::Command::new("ip")
-        .args(args)
-        .output()
-        .map_err(|e| format!("ip: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "ip {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        ))
-    }
-}
-
-impl Veth {
-    /// Creates and brings up a pair named after `tag` and the process id;
-    /// None (with a printed reason) where that is impossible (not root).
-    pub fn create(tag: &str) -> Option<Veth> {
-        let id = std::process::id() % 100_000;
-        let v = Veth {
-            main: format!("oc{tag}{id}m"),
-            sub: format!("oc{tag}{id}s"),
-        };
-        let _ = ip(&["link", "del", &v.main]);
-        let made = ip(&[
-            "link", "add", &v.main, "type", "veth", "peer", "name", &v.sub,
-        ])
-        .and_then(|()| ip(&["link", "set", &v.main, "up"]))
-        .and_then(|()| ip(&["link", "set", &v.sub, "up"]));
-        match made {
-            Ok(()) => {
-                // Wait for carrier on both ends.
-                for _ in 0..100 {
-                    let up = |n: &str| {
-                        std::fs::read_to_string(format!("/sys/class/net/{n}/operstate"))
-                            .is_ok_and(|s| s.trim() == "up")
-                    };
-                    if up(&v.main) && up(&v.sub) {
-                        break;
-                    }
-                    std::thread::sleep(std::time::Duration::from_millis(10));
-                }
-                Some(v)
-            }
-            Err(e) => {
-                eprintln!(
-                    "SKIPPED: cannot create a veth pair ({e}); veth tests need root (CAP_NET_ADMIN, CAP_NET_RAW)"
-                );
-                None
-            }
+/// A veth pair for one test (`oc<tag><pid>m/s`), deleted when dropped;
+/// None, with the reason printed, where it cannot be made (not root).
+pub fn veth_pair(tag: &str) -> Option<VethPair> {
+    match VethPair::create(&format!("oc{tag}")) {
+        Ok(v) => Some(v),
+        Err(e) => {
+            eprintln!("SKIPPED: cannot create a veth pair: {e}");
+            None
         }
-    }
-
-    /// Sets the MainDevice end down or up.
-    pub fn set_main_up(&self, up: bool) {
-        ip(&["link", "set", &self.main, if up { "up" } else { "down" }]).expect("ip link set");
-    }
-}
-
-impl Drop for Veth {
-    fn drop(&mut self) {
-        let _ = ip(&["link", "del", &self.main]);
     }
 }
