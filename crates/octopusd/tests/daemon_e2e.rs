@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
+use common::{ok, sigterm_ok, status, wait_for_socket};
 use octopus_client::{Call, Client, ErrorCode, LeasedClient, Request};
 
 struct Daemon {
@@ -64,14 +67,7 @@ fn start_in(dir: PathBuf, socket_name: &str, scenario: &str, pacing: &str) -> Da
         .stderr(Stdio::piped())
         .spawn()
         .expect("octopusd starts");
-    let t0 = Instant::now();
-    while UnixStream::connect(&socket).is_err() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "octopusd did not open its socket"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_socket(&socket);
     Daemon {
         child,
         socket,
@@ -83,12 +79,6 @@ fn start_in(dir: PathBuf, socket_name: &str, scenario: &str, pacing: &str) -> Da
 /// A connection holding the motion lease.
 fn leased(d: &Daemon) -> LeasedClient {
     Client::connect(&d.socket).unwrap().acquire_lease().unwrap()
-}
-
-fn status(c: &mut impl Call) -> serde_json::Value {
-    let r = c.call(&Request::Status).unwrap();
-    assert!(r.ok);
-    r.data.unwrap()
 }
 
 fn wait_mode(c: &mut impl Call, mode: &str, max_robot_s: f64) -> serde_json::Value {
@@ -107,25 +97,8 @@ fn wait_mode(c: &mut impl Call, mode: &str, max_robot_s: f64) -> serde_json::Val
     }
 }
 
-fn ok(c: &mut impl Call, r: Request) {
-    let name = r.name();
-    let reply = c.call(&r).unwrap();
-    assert!(reply.ok, "{name}: {reply:?}");
-}
-
 fn sigterm_and_wait(d: &mut Daemon) -> String {
-    // SAFETY: signalling our own child.
-    unsafe { libc::kill(d.child.id() as i32, libc::SIGTERM) };
-    let st = d.child.wait().unwrap();
-    let mut err = String::new();
-    d.child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    assert!(st.success(), "octopusd exit {st}: {err}");
-    err
+    sigterm_ok(&mut d.child)
 }
 
 fn body(s: &serde_json::Value) -> [f64; 3] {

@@ -3,12 +3,14 @@
 //! `octopusd run --backend ethercat` drives it from the other end. Needs root
 //! (veth, raw sockets); without it the test says why and passes nothing.
 
-use std::io::Read;
 use std::os::unix::net::UnixStream;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
+use common::{ok, status};
 use octopus_client::{Call, Client, Request};
 use octopus_ecat_emu::VethPair;
 
@@ -34,14 +36,7 @@ impl Drop for Proc {
 }
 
 fn sigterm(p: &mut Proc) -> (bool, String) {
-    // SAFETY: signalling our own child.
-    unsafe { libc::kill(p.0.id() as i32, libc::SIGTERM) };
-    let st = p.0.wait().unwrap();
-    let mut err = String::new();
-    if let Some(mut e) = p.0.stderr.take() {
-        e.read_to_string(&mut err).unwrap();
-    }
-    (st.success(), err)
+    common::sigterm(&mut p.0)
 }
 
 struct Rig {
@@ -127,10 +122,6 @@ fn rig(tag: &str, scenario: &str) -> Option<Rig> {
     })
 }
 
-fn status(c: &mut impl Call) -> serde_json::Value {
-    c.call(&Request::Status).unwrap().data.unwrap()
-}
-
 fn wait_until(
     c: &mut impl Call,
     what: &str,
@@ -146,12 +137,6 @@ fn wait_until(
         assert!(t0.elapsed().as_secs_f64() < max_s, "{what}: {s}");
         std::thread::sleep(Duration::from_millis(20));
     }
-}
-
-fn ok(c: &mut impl Call, r: Request) {
-    let name = r.name();
-    let reply = c.call(&r).unwrap();
-    assert!(reply.ok, "{name}: {reply:?}");
 }
 
 #[test]

@@ -14,14 +14,16 @@
 //! has latched the `link_lost` fault (its fault machine): motion is refused
 //! until the next lease holder sends `reset-fault`.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::net::{IpAddr, SocketAddr, TcpListener, TcpStream};
 use std::os::unix::fs::PermissionsExt;
-use std::os::unix::net::UnixStream;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
+use common::{ok, sigterm_ok, status, wait_for_socket};
 use octopus_client::{Call, Client, ErrorCode, Reply, Request};
 use octopus_ecat_emu::VethPair;
 
@@ -68,44 +70,13 @@ fn start(name: &str, extra: &[&str]) -> Daemon {
         .spawn()
         .expect("octopusd starts");
     let socket = dir.join("d.sock");
-    let t0 = Instant::now();
-    while UnixStream::connect(&socket).is_err() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "octopusd did not open its socket"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_socket(&socket);
     Daemon { child, socket, dir }
 }
 
 /// SIGTERM, wait, and the daemon's stderr.
 fn stop(d: &mut Daemon) -> String {
-    // SAFETY: signalling our own child.
-    unsafe { libc::kill(d.child.id() as i32, libc::SIGTERM) };
-    let st = d.child.wait().unwrap();
-    let mut err = String::new();
-    d.child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    assert!(st.success(), "octopusd exit {st}: {err}");
-    err
-}
-
-fn status(c: &mut impl Call) -> serde_json::Value {
-    let r = c.call(&Request::Status).unwrap();
-    assert!(r.ok, "{r:?}");
-    r.data.unwrap()
-}
-
-fn ok(c: &mut impl Call, r: Request) -> Reply {
-    let name = r.name();
-    let reply = c.call(&r).unwrap();
-    assert!(reply.ok, "{name}: {reply:?}");
-    reply
+    sigterm_ok(&mut d.child)
 }
 
 fn refused(c: &mut impl Call, r: Request) -> (ErrorCode, Reply) {
