@@ -22,13 +22,7 @@ fn a_short_simulated_walk_is_reported_faithfully() {
     let robot = RobotDescription::octopus3();
     let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
     let mut backend = Backend::Sim(Box::new(sim));
-    let mut ctl = Controller::new(
-        &robot,
-        &octopusd::daemon::estimation_config(None).unwrap(),
-        octopusd::daemon::gait_config(None).unwrap(),
-        backend.cycle_period_s(),
-    )
-    .unwrap();
+    let mut ctl = octopusd::daemon::default_controller(&robot, backend.cycle_period_s()).unwrap();
     let mut writer = LogWriter::create(&log, &Default::default()).unwrap();
     let mut fb = BusFeedback::default();
     let mut cmds = [DriveCommand::default(); AXIS_COUNT];

@@ -39,13 +39,7 @@ impl Rig {
 fn walking_rig() -> Rig {
     let robot = RobotDescription::octopus3();
     let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
-    let ctl = Controller::new(
-        &robot,
-        &octopusd::daemon::estimation_config(None).unwrap(),
-        octopusd::daemon::gait_config(None).unwrap(),
-        0.001,
-    )
-    .unwrap();
+    let ctl = octopusd::daemon::default_controller(&robot, 0.001).unwrap();
     let mut rig = Rig {
         sim,
         ctl,

@@ -98,6 +98,18 @@ pub const DEFAULT_ESTIMATION_TOML: &str = include_str!("../../../config/estimati
 /// The daemon's gait defaults (`config/gait.toml`, built in).
 pub const DEFAULT_GAIT_TOML: &str = include_str!("../../../config/gait.toml");
 
+/// The controller with the daemon's built-in estimator and gait
+/// configurations for a bus of period `dt_s`: what tests, benchmarks and
+/// offline simulator runs drive cycle by cycle.
+pub fn default_controller(robot: &RobotDescription, dt_s: f64) -> Result<Controller> {
+    Ok(Controller::new(
+        robot,
+        &estimation_config(None)?,
+        gait_config(None)?,
+        dt_s,
+    )?)
+}
+
 /// The estimator configuration from `path`, or the built-in defaults.
 pub fn estimation_config(path: Option<&Path>) -> Result<EstimationConfig> {
     Ok(match path {

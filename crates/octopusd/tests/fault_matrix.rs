@@ -130,13 +130,7 @@ impl Rig {
     fn new(dir: &std::path::Path) -> (Self, std::thread::JoinHandle<anyhow::Result<LogSummary>>) {
         let robot = RobotDescription::octopus3();
         let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
-        let ctl = Controller::new(
-            &robot,
-            &octopusd::daemon::estimation_config(None).unwrap(),
-            octopusd::daemon::gait_config(None).unwrap(),
-            0.001,
-        )
-        .unwrap();
+        let ctl = octopusd::daemon::default_controller(&robot, 0.001).unwrap();
         let (tx, rx) = octopus_telemetry::channel(4096);
         let meta = BTreeMap::from([("scenario".to_string(), "flat".to_string())]);
         let writer = octopusd::logging::spawn(dir.join("run.mcap"), meta, rx).unwrap();

@@ -19,13 +19,7 @@ fn rig() -> (
 ) {
     let robot = RobotDescription::octopus3();
     let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
-    let ctl = Controller::new(
-        &robot,
-        &octopusd::daemon::estimation_config(None).unwrap(),
-        octopusd::daemon::gait_config(None).unwrap(),
-        sim.cycle_period_s(),
-    )
-    .unwrap();
+    let ctl = octopusd::daemon::default_controller(&robot, sim.cycle_period_s()).unwrap();
     let (mut tx, mut rx) = octopus_telemetry::channel(64);
     let mut fb = BusFeedback::default();
     let mut cmds = [DriveCommand::default(); AXIS_COUNT];
