@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 /// ethercrab's own `std::ethercat_now` on Unix (which needs its `std`
 /// feature), so DC system time counts with the host's monotonic clock.
 fn ethercat_now() -> u64 {
-    crate::executor::monotonic_ns()
+    octopus_rt::monotonic_ns()
 }
 
 /// Most SubDevices a segment may have (18 drives plus room to detect extras).

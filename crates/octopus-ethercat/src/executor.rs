@@ -43,19 +43,8 @@ use std::time::Duration;
 /// Ticks per second of embassy-time (its default, 1 MHz: timeouts in µs).
 const TICK_HZ: u64 = 1_000_000;
 
-/// Nanoseconds on CLOCK_MONOTONIC.
-pub(crate) fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 fn now_ticks() -> u64 {
-    monotonic_ns() / (1_000_000_000 / TICK_HZ)
+    octopus_rt::monotonic_ns() / (1_000_000_000 / TICK_HZ)
 }
 
 thread_local! {
