@@ -22,6 +22,19 @@ fn walk(sim: &mut Sim, steps: u32) -> octopus_gait::GaitOutputs {
     )
 }
 
+/// Flat ground with `bricks`, the robot standing (feedback `delay` cycles late).
+fn standing_on(bricks: Vec<Brick>, delay: usize) -> Sim {
+    let mut sim = Sim::new(
+        Terrain {
+            bricks,
+            ..Terrain::default()
+        },
+        delay,
+    );
+    sim.stand_up();
+    sim
+}
+
 fn assert_safe(sim: &Sim) {
     let m = &sim.metrics;
     assert!(
@@ -79,14 +92,7 @@ fn brick_10cm_in_front_of_the_right_front_leg_situation_b() {
 
 fn brick_10cm(delay: usize) {
     let b = right_brick(-0.85, 2.0, 0.1);
-    let mut sim = Sim::new(
-        Terrain {
-            bricks: vec![b],
-            ..Terrain::default()
-        },
-        delay,
-    );
-    sim.stand_up();
+    let mut sim = standing_on(vec![b], delay);
     let out = walk(&mut sim, 6);
     assert_eq!(out.state, GaitState::Standing, "{:?}", out.last_fault);
     assert_eq!(out.last_fault, None);
@@ -114,14 +120,7 @@ fn two_layers(delay: usize) {
     // The paper's experiment: one layer, then two (Fig. 13-20).
     let low = right_brick(-0.85, 0.5, 0.1);
     let high = right_brick(-1.35, 1.5, 0.2);
-    let mut sim = Sim::new(
-        Terrain {
-            bricks: vec![low, high],
-            ..Terrain::default()
-        },
-        delay,
-    );
-    sim.stand_up();
+    let mut sim = standing_on(vec![low, high], delay);
     let out = walk(&mut sim, 10);
     assert_eq!(out.state, GaitState::Standing, "{:?}", out.last_fault);
     assert_eq!(out.steps_done, 10);
@@ -140,14 +139,7 @@ fn two_layers(delay: usize) {
 #[test]
 fn single_20cm_brick_from_flat_ground_needs_repeated_back_offs_and_a_body_raise() {
     let b = right_brick(-0.85, 2.0, 0.2);
-    let mut sim = Sim::new(
-        Terrain {
-            bricks: vec![b],
-            ..Terrain::default()
-        },
-        20,
-    );
-    sim.stand_up();
+    let mut sim = standing_on(vec![b], 20);
     let out = walk(&mut sim, 10);
     assert_eq!(out.state, GaitState::Standing, "{:?}", out.last_fault);
     // Situation C: more than one back-off in one swing of RF.
@@ -176,14 +168,7 @@ fn single_20cm_brick_from_flat_ground_needs_repeated_back_offs_and_a_body_raise(
 #[test]
 fn obstacle_too_high_stops_the_leg_safely_and_reports_it() {
     let wall = right_brick(-0.85, 0.5, 0.6);
-    let mut sim = Sim::new(
-        Terrain {
-            bricks: vec![wall],
-            ..Terrain::default()
-        },
-        20,
-    );
-    sim.stand_up();
+    let mut sim = standing_on(vec![wall], 20);
     let out = walk(&mut sim, 6);
     assert_eq!(out.state, GaitState::Standing);
     let Some(HaltReason::ObstacleTooHigh { leg, .. }) = out.last_fault else {
@@ -266,14 +251,7 @@ fn random_obstacles_up_to_20cm_on_20_seeds() {
                 bricks.push(Brick::new(side * 0.15, side * 0.7, z0, z0 - len, h));
             }
         }
-        let mut sim = Sim::new(
-            Terrain {
-                bricks: bricks.clone(),
-                ..Terrain::default()
-            },
-            20,
-        );
-        sim.stand_up();
+        let mut sim = standing_on(bricks.clone(), 20);
         let start = sim.plant.body_pos_m;
         let out = walk(&mut sim, 8);
         assert_eq!(
@@ -316,14 +294,7 @@ fn report_highest_brick() {
     for cm in (20..=40).step_by(2) {
         let h = f64::from(cm) / 100.0;
         let b = right_brick(-0.85, 2.0, h);
-        let mut sim = Sim::new(
-            Terrain {
-                bricks: vec![b],
-                ..Terrain::default()
-            },
-            20,
-        );
-        sim.stand_up();
+        let mut sim = standing_on(vec![b], 20);
         let out = walk(&mut sim, 4);
         let ok = out.last_fault.is_none() && on_top(&sim, RF, &b);
         eprintln!(
