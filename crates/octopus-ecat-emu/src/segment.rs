@@ -586,6 +586,32 @@ mod tests {
         send(s, &[(cmd::FPWR, addr(0x1000, reg::SM0 + 8 * sm), v)]);
     }
 
+    /// The first device gets station address 0x1000.
+    fn set_station_address(s: &mut Segment) {
+        send(
+            s,
+            &[(
+                cmd::APWR,
+                addr(0, reg::STATION_ADDRESS),
+                0x1000u16.to_le_bytes().to_vec(),
+            )],
+        );
+    }
+
+    /// SM0/SM1: the mailbox, as ethercrab sets it up for PRE-OP.
+    fn write_mailbox_sms(s: &mut Segment) {
+        let out = layout::SM_CONTROL_MBX_OUT;
+        write_sm(s, 0, layout::MBX_OUT_ADDR, layout::MBX_SIZE, out);
+        let inp = layout::SM_CONTROL_MBX_IN;
+        write_sm(s, 1, layout::MBX_IN_ADDR, layout::MBX_SIZE, inp);
+    }
+
+    /// SM2/SM3: the process data, sized to the default mapping (6 bytes each).
+    fn write_process_data_sms(s: &mut Segment) {
+        write_sm(s, 2, layout::OUTPUTS_ADDR, 6, layout::SM_CONTROL_OUTPUTS);
+        write_sm(s, 3, layout::INPUTS_ADDR, 6, layout::SM_CONTROL_INPUTS);
+    }
+
     fn al(s: &mut Segment, v: u16) -> (u16, u16) {
         send(
             s,
@@ -606,46 +632,19 @@ mod tests {
     #[test]
     fn al_state_machine_checks_configuration_and_needs_acknowledge() {
         let mut s = segment(1);
-        send(
-            &mut s,
-            &[(
-                cmd::APWR,
-                addr(0, reg::STATION_ADDRESS),
-                0x1000u16.to_le_bytes().to_vec(),
-            )],
-        );
+        set_station_address(&mut s);
         // PRE-OP without mailbox SMs: refused with 0x0016, error flag set.
         assert_eq!(al(&mut s, 2), (0x11, code::INVALID_MAILBOX_CONFIG));
         // A new request without acknowledge changes nothing.
         assert_eq!(al(&mut s, 2), (0x11, code::INVALID_MAILBOX_CONFIG));
-        write_sm(
-            &mut s,
-            0,
-            layout::MBX_OUT_ADDR,
-            layout::MBX_SIZE,
-            layout::SM_CONTROL_MBX_OUT,
-        );
-        write_sm(
-            &mut s,
-            1,
-            layout::MBX_IN_ADDR,
-            layout::MBX_SIZE,
-            layout::SM_CONTROL_MBX_IN,
-        );
+        write_mailbox_sms(&mut s);
         assert_eq!(al(&mut s, 0x12), (0x02, 0), "acknowledged, then PRE-OP");
         // Skipping SAFE-OP is not allowed.
         assert_eq!(al(&mut s, 0x08), (0x12, code::INVALID_STATE_CHANGE));
         // SAFE-OP needs SM2/SM3 sized to the mapping (6 bytes each by default).
         assert_eq!(al(&mut s, 0x14), (0x12, code::INVALID_OUTPUT_CONFIG));
         assert_eq!(s.device(0).al_state(), AlState::PreOp);
-        write_sm(
-            &mut s,
-            2,
-            layout::OUTPUTS_ADDR,
-            6,
-            layout::SM_CONTROL_OUTPUTS,
-        );
-        write_sm(&mut s, 3, layout::INPUTS_ADDR, 6, layout::SM_CONTROL_INPUTS);
+        write_process_data_sms(&mut s);
         assert_eq!(al(&mut s, 0x14), (0x04, 0));
         assert_eq!(al(&mut s, 0x08), (0x08, 0));
     }
@@ -653,36 +652,9 @@ mod tests {
     #[test]
     fn process_data_watchdog_drops_op_to_safe_op() {
         let mut s = segment(1);
-        send(
-            &mut s,
-            &[(
-                cmd::APWR,
-                addr(0, reg::STATION_ADDRESS),
-                0x1000u16.to_le_bytes().to_vec(),
-            )],
-        );
-        write_sm(
-            &mut s,
-            0,
-            layout::MBX_OUT_ADDR,
-            layout::MBX_SIZE,
-            layout::SM_CONTROL_MBX_OUT,
-        );
-        write_sm(
-            &mut s,
-            1,
-            layout::MBX_IN_ADDR,
-            layout::MBX_SIZE,
-            layout::SM_CONTROL_MBX_IN,
-        );
-        write_sm(
-            &mut s,
-            2,
-            layout::OUTPUTS_ADDR,
-            6,
-            layout::SM_CONTROL_OUTPUTS,
-        );
-        write_sm(&mut s, 3, layout::INPUTS_ADDR, 6, layout::SM_CONTROL_INPUTS);
+        set_station_address(&mut s);
+        write_mailbox_sms(&mut s);
+        write_process_data_sms(&mut s);
         // FMMU 0: logical 0..6 → outputs (write), FMMU 1: logical 6..12 → inputs (read).
         for (n, log, phys, ty) in [
             (0u16, 0u32, layout::OUTPUTS_ADDR, 2u8),
