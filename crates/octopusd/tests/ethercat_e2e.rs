@@ -139,6 +139,14 @@ fn wait_until(
     }
 }
 
+/// Enables the drives over the bus and stands the robot up (`c` holds the lease).
+fn stand_up(c: &mut impl Call) {
+    ok(c, Request::Enable);
+    wait_until(c, "enabled", 30.0, |s| s["mode"] == "home");
+    ok(c, Request::Stand);
+    wait_until(c, "standing", 60.0, |s| s["mode"] == "standing");
+}
+
 #[test]
 fn brick_walk_over_ethercat_on_a_veth_pair() {
     let Some(mut r) = rig("w", "bricks-20cm") else {
@@ -146,10 +154,7 @@ fn brick_walk_over_ethercat_on_a_veth_pair() {
     };
     // Motion needs the operator lease (heartbeats on the client's thread).
     let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
-    ok(&mut c, Request::Enable);
-    wait_until(&mut c, "enabled", 30.0, |s| s["mode"] == "home");
-    ok(&mut c, Request::Stand);
-    wait_until(&mut c, "standing", 60.0, |s| s["mode"] == "standing");
+    stand_up(&mut c);
     ok(
         &mut c,
         Request::Walk {
@@ -233,10 +238,7 @@ fn a_drive_fault_mid_walk_over_ethercat_holds_and_recovers_by_reset() {
         return;
     };
     let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
-    ok(&mut c, Request::Enable);
-    wait_until(&mut c, "enabled", 30.0, |s| s["mode"] == "home");
-    ok(&mut c, Request::Stand);
-    wait_until(&mut c, "standing", 60.0, |s| s["mode"] == "standing");
+    stand_up(&mut c);
     ok(
         &mut c,
         Request::Walk {
