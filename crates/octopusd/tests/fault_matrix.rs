@@ -94,7 +94,8 @@ struct Case {
     drives: DrivesEnd,
 }
 
-/// What a case measured (printed for the table in docs/safety.md).
+/// What a case measured (printed with --nocapture for docs/fault-matrix.md;
+/// the fields are read only through Debug).
 #[derive(Debug)]
 #[allow(dead_code)]
 struct Outcome {
@@ -402,7 +403,8 @@ fn run_case(c: &Case) -> Outcome {
     }
 
     // The log: every cycle there, the event and the flight recorder on disk.
-    drop_tx(&mut rig);
+    // Dropping the producer lets the writer finish.
+    rig.tx = None;
     let summary = writer.join().unwrap().unwrap();
     assert_eq!(summary.cycles, rig.cycles, "every cycle logged");
     assert_eq!((summary.dropped, summary.gaps), (0, 0));
@@ -454,10 +456,6 @@ fn run_case(c: &Case) -> Outcome {
         dumps: summary.flight_dumps.len(),
         cycles_logged: summary.cycles,
     }
-}
-
-fn drop_tx(rig: &mut Rig) {
-    rig.tx = None;
 }
 
 const SPIKE: InjectedFault = InjectedFault::CurrentSpike {
