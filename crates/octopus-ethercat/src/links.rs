@@ -60,6 +60,28 @@ pub struct LinkFaults {
     pub corrupt_next: AtomicU32,
     /// Link down: sends fail with "network down".
     pub down: AtomicBool,
+    /// Every reply to a frame sent before this instant is lost: an outage
+    /// measured in time, as a real cable or switch fault is (see
+    /// [`drop_for`](Self::drop_for)).
+    drop_until: Mutex<Option<Instant>>,
+}
+
+impl LinkFaults {
+    /// Loses every reply for the next `outage` of real time, however many
+    /// frames the MainDevice sends meanwhile (re-initialisation attempts
+    /// included), then delivers again.
+    pub fn drop_for(&self, outage: Duration) {
+        *self.drop_until.lock().unwrap_or_else(|e| e.into_inner()) = Some(Instant::now() + outage);
+    }
+
+    /// Whether a frame sent at `now` falls in an outage set by
+    /// [`drop_for`](Self::drop_for).
+    fn in_outage(&self, now: Instant) -> bool {
+        self.drop_until
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .is_some_and(|until| now < until)
+    }
 }
 
 /// A host clock set by hand, for an [`EmulatedLink`] whose segment must
@@ -152,7 +174,7 @@ impl Link for EmulatedLink {
             };
             seg.process_frame(&mut f, t_ns)
         };
-        if !ok || take(&self.faults.drop_next) {
+        if !ok || self.faults.in_outage(now) || take(&self.faults.drop_next) {
             return Ok(());
         }
         if take(&self.faults.corrupt_next) {

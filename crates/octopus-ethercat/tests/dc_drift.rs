@@ -5,7 +5,10 @@
 //! bus's correction) and its wake-up latency (a fixed pseudo-random
 //! sequence: 0–20 µs, and 400 µs every 97th cycle). Nothing depends on how
 //! long a cycle really takes. (Only the initial SYNC0 phase depends on when
-//! start-up ran: ethercrab sets the DC offsets from the host's clock.)
+//! start-up ran: ethercrab sets the DC offsets from the host's clock.) The
+//! one real-time limit left, the frame timeout, is set far out of reach: a
+//! frame that timed out would ride through without a DC reading and leave
+//! one cycle uncorrected (seen once in CI with the 50 ms of the other tests).
 //!
 //! The lead of each process-data frame before the next SYNC0 is measured by
 //! the segment itself from its SYNC0 registers (start time 0x0990, cycle
@@ -55,6 +58,15 @@ fn latency_ns(k: usize, state: &mut u64) -> u64 {
     }
 }
 
+/// The shared test timing with a frame timeout no stall of the shared
+/// machine reaches (frames here are answered in-process at once).
+fn dc_config() -> EthercatConfig {
+    EthercatConfig {
+        pdu_timeout_us: 5_000_000,
+        ..test_config()
+    }
+}
+
 fn run(config: EthercatConfig, cycles: usize, jitter: bool) -> Run {
     let desc = RobotDescription::octopus3();
     let (segment, _faults): (Arc<Mutex<Segment>>, _) = segment(&desc);
@@ -80,6 +92,12 @@ fn run(config: EthercatConfig, cycles: usize, jitter: bool) -> Run {
         clock.set_ns(deadline_ns + late_ns + TRANSIT_NS);
         bus.exchange(&cmds, &mut fb)
             .unwrap_or_else(|e| panic!("cycle {k}: {e}"));
+        assert_eq!(
+            bus.stats().ridden_through,
+            0,
+            "cycle {k}: a frame timed out (machine stalled > {} us?)",
+            bus.config().pdu_timeout_us
+        );
         let phase = segment
             .lock()
             .unwrap()
@@ -114,7 +132,7 @@ fn unwrapped_drift_ns(leads: &[i64]) -> i64 {
 #[test]
 fn with_compensation_the_frame_stays_at_its_lead_before_sync0() {
     let _serial = serial();
-    let config = test_config();
+    let config = dc_config();
     let want_ns = config.dc_sync0_lead_us as i64 * 1000;
     let r = run(config, SETTLE + MEASURED, true);
     assert!(r.bus.dc_compensating());
@@ -148,7 +166,7 @@ fn without_compensation_the_frame_drifts_100_ns_per_cycle() {
     let _serial = serial();
     let config = EthercatConfig {
         dc_drift_compensation: false,
-        ..test_config()
+        ..dc_config()
     };
     let r = run(config, MEASURED, false);
     assert!(!r.bus.dc_compensating());

@@ -95,13 +95,13 @@ fn one_lost_frame_is_ridden_through() {
     );
 }
 
-fn lost_burst(n: u32) {
-    let (mut r, mut fb) = running();
+/// Runs the budget's worth of ride-through cycles after the loss started,
+/// then expects the timeout error that ends them.
+fn ride_through_then_timeout(r: &mut Rig, fb: &mut BusFeedback) {
     let budget = r.bus.config().bad_cycle_budget;
-    r.link.drop_next.store(n, Ordering::SeqCst);
     let mut oks = 0;
     let first_err = loop {
-        match r.bus.exchange(&csp([START_M; AXIS_COUNT]), &mut fb) {
+        match r.bus.exchange(&csp([START_M; AXIS_COUNT]), fb) {
             Ok(()) => oks += 1,
             Err(e) => break e,
         }
@@ -113,7 +113,11 @@ fn lost_burst(n: u32) {
         matches!(first_err, BusError::Timeout { .. }),
         "{first_err:?}"
     );
-    let errors = until_ok(&mut r.bus, &mut fb, Duration::from_secs(20));
+}
+
+/// Recovery reports no working-counter errors on the way, ends Running
+/// and the drives can be enabled again.
+fn recovered_then_follows(r: &mut Rig, fb: &mut BusFeedback, errors: &[BusError]) {
     assert!(
         errors
             .iter()
@@ -121,7 +125,15 @@ fn lost_burst(n: u32) {
         "{errors:?}"
     );
     assert_eq!(r.bus.state(), BusState::Running);
-    re_enable_and_follow(&mut r, &mut fb);
+    re_enable_and_follow(r, fb);
+}
+
+fn lost_burst(n: u32) {
+    let (mut r, mut fb) = running();
+    r.link.drop_next.store(n, Ordering::SeqCst);
+    ride_through_then_timeout(&mut r, &mut fb);
+    let errors = until_ok(&mut r.bus, &mut fb, Duration::from_secs(20));
+    recovered_then_follows(&mut r, &mut fb, &errors);
 }
 
 #[test]
@@ -129,9 +141,39 @@ fn ten_lost_frames_stop_then_recover() {
     lost_burst(10);
 }
 
+/// An outage lasting 100 frame timeouts: the bus loses every frame for as
+/// long as 100 consecutive cycles would take (5 s at the tests' 50 ms;
+/// 90 ms at the real 0.9 ms). Modelled in time, not counted in frames: a
+/// frame count would charge every re-initialisation attempt (one per
+/// 200 ms) one lost frame and stretch a 100-frame outage to 20 s. Recovery
+/// cannot come before the outage ends, and comes within a re-init interval
+/// and one start-up after it.
 #[test]
-fn a_hundred_lost_frames_stop_then_recover() {
-    lost_burst(100);
+fn an_outage_of_a_hundred_frames_stops_then_recovers() {
+    let (mut r, mut fb) = running();
+    let outage = Duration::from_micros(100 * r.bus.config().pdu_timeout_us);
+    let sent_before = r.bus.transport_stats().sent;
+    let received_before = r.bus.transport_stats().received;
+    let start = Instant::now();
+    r.link.drop_for(outage);
+    ride_through_then_timeout(&mut r, &mut fb);
+    let errors = until_ok(&mut r.bus, &mut fb, outage + Duration::from_secs(5));
+    let took = start.elapsed();
+    assert!(
+        took >= outage,
+        "recovered after {took:?}, inside the outage"
+    );
+    let t = r.bus.transport_stats();
+    // The ridden-through and the failing cycle lost their frames, and the
+    // re-initialisation attempts inside the outage lost more.
+    let lost = t.sent - sent_before - (t.received - received_before);
+    let budget = r.bus.config().bad_cycle_budget as u64;
+    assert!(lost > budget + 1, "{lost} frames lost: {t:?}");
+    eprintln!(
+        "outage {outage:?}: {lost} frames lost, recovered after {took:?}, {} re-inits",
+        r.bus.stats().reinits
+    );
+    recovered_then_follows(&mut r, &mut fb, &errors);
 }
 
 #[test]
