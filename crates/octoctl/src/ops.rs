@@ -3,8 +3,10 @@
 //! Commands that move the robot or change what it may do (see
 //! `Request::needs_lease`) take the operator lease first, heartbeat while
 //! they run and release it at the end. `stand`, `sit`, `home`, `walk` and
-//! `turn` keep the connection until the motion is done; Ctrl-C sends `stop`
-//! and releases. `stop` and `estop` never need the lease.
+//! `turn` keep the connection until the motion is done, `enable` until the
+//! drives are enabled and settled (mode home or standing), `disable` until
+//! they are off; Ctrl-C sends `stop` and releases. `stop` and `estop` never
+//! need the lease.
 
 use std::io::Write;
 use std::net::SocketAddr;
@@ -137,12 +139,29 @@ fn connect(target: &Target, token_file: Option<&Path>) -> Result<Client> {
     Ok(c)
 }
 
-/// Whether the command is a motion the tool waits for.
+/// Whether the tool waits for the command to take effect.
 fn waits_for_motion(op: &Op) -> bool {
     matches!(
         op,
-        Op::Stand | Op::Sit | Op::Home | Op::Walk { .. } | Op::Turn { .. }
+        Op::Stand
+            | Op::Sit
+            | Op::Home
+            | Op::Walk { .. }
+            | Op::Turn { .. }
+            | Op::Enable
+            | Op::Disable
     )
+}
+
+/// Whether the daemon's `status` still shows `op` in progress: a motion,
+/// or the drives on their way on (enable) or off (disable).
+fn in_progress(op: &Op, s: &serde_json::Value) -> bool {
+    let mode = s["mode"].as_str().unwrap_or("?");
+    match op {
+        Op::Enable => matches!(mode, "disabled" | "enabling" | "settling"),
+        Op::Disable => mode != "disabled",
+        _ => !s["motion"].is_null(),
+    }
 }
 
 /// Sends the command and prints the answer.
@@ -194,7 +213,7 @@ fn run_leased(
         bail!("{} refused", req.name());
     }
     let waited = if waits_for_motion(op) {
-        wait_for_motion(&mut c, req.name(), &interrupted, json, out)
+        wait_for_motion(&mut c, op, req.name(), &interrupted, json, out)
     } else {
         Ok(())
     };
@@ -205,10 +224,12 @@ fn run_leased(
     waited
 }
 
-/// Polls `status` until the motion has ended; on Ctrl-C sends `stop` and
-/// returns an error. Heartbeats run on the lease's own thread meanwhile.
+/// Polls `status` until `op` has taken effect (see [`in_progress`]); on
+/// Ctrl-C sends `stop` and returns an error. Heartbeats run on the lease's
+/// own thread meanwhile.
 fn wait_for_motion(
     c: &mut LeasedClient,
+    op: &Op,
     name: &str,
     interrupted: &AtomicBool,
     json: bool,
@@ -232,13 +253,19 @@ fn wait_for_motion(
             bail!("{name}: the operator lease was lost: {why}");
         }
         let s = status(c)?;
-        let moving = !s["motion"].is_null();
+        let moving = in_progress(op, &s);
         seen_motion |= moving;
         let mode = s["mode"].as_str().unwrap_or("?");
-        // The command is in effect once a snapshot shows its motion, or well
-        // after it was accepted (500 cycles, 0.5 s of robot time).
+        // The command is in effect once a snapshot shows it in progress, or
+        // well after it was accepted (500 cycles, 0.5 s of robot time).
         let settled = seen_motion || s["cycle"].as_u64().unwrap_or(0) > c0 + 500;
-        if !s["fault"].is_null() || matches!(mode, "fault" | "estop" | "halted") {
+        let failed = match op {
+            // Disabling is how a fault or e-stop is left: only its own
+            // failure (a fault while switching off) counts.
+            Op::Disable => !s["fault"].is_null() && mode != "disabled",
+            _ => !s["fault"].is_null() || matches!(mode, "fault" | "estop" | "halted"),
+        };
+        if failed {
             print_reply(&Reply::ok("status", Some(s.clone())), json, out)?;
             bail!("{name} ended in mode {mode}");
         }

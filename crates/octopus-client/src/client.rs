@@ -114,8 +114,13 @@ impl Client {
         expect_ok("auth", r).map(|_| ())
     }
 
-    /// Sends a request and waits for its reply.
+    /// Sends a request and waits for its reply. A request the daemon's
+    /// range checks ([`Request::validate`]) refuse is not sent: the reply
+    /// is the refusal the daemon would give.
     pub fn call(&mut self, req: &Request) -> Result<Reply, ClientError> {
+        if let Err(e) = req.validate() {
+            return Ok(Reply::err(req.name(), e));
+        }
         let mut line = serde_json::to_string(req).expect("requests always serialize");
         line.push('\n');
         self.send_raw(&line)
@@ -378,6 +383,65 @@ pub fn read_secret_file(path: &Path) -> Result<Secret, SecretFileError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A client on one end of a socket pair, and the daemon's end.
+    fn pair() -> (Client, UnixStream) {
+        let (ours, theirs) = UnixStream::pair().unwrap();
+        // A request wrongly sent waits for a reply that never comes: fail.
+        ours.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        theirs.set_nonblocking(true).unwrap();
+        let c = Client {
+            reader: BufReader::new(Box::new(ours.try_clone().unwrap())),
+            writer: Box::new(ours),
+        };
+        (c, theirs)
+    }
+
+    #[test]
+    fn out_of_range_requests_are_refused_before_sending() {
+        // A NaN stride would be JSON `null` on the wire: "default stride".
+        for stride in [f64::NAN, f64::INFINITY, 0.0, 0.6] {
+            let (mut c, mut daemon) = pair();
+            let r = c
+                .call(&Request::Walk {
+                    steps: 2,
+                    stride_m: Some(stride),
+                    heading_deg: 0.0,
+                })
+                .unwrap();
+            assert!(!r.ok, "stride {stride}: {r:?}");
+            let e = r.error.unwrap();
+            assert_eq!(e.code, crate::ErrorCode::BadParameter);
+            assert!(e.message.contains("walk.stride_m"), "{}", e.message);
+            let mut buf = [0u8; 64];
+            let sent = daemon.read(&mut buf);
+            assert!(
+                matches!(&sent, Err(e) if e.kind() == std::io::ErrorKind::WouldBlock),
+                "stride {stride}: sent {sent:?}"
+            );
+        }
+        // A valid request does go out.
+        let (mut c, mut daemon) = pair();
+        std::thread::spawn(move || {
+            daemon.set_nonblocking(false).unwrap();
+            let mut line = String::new();
+            BufReader::new(daemon.try_clone().unwrap())
+                .read_line(&mut line)
+                .unwrap();
+            assert!(line.contains("\"stride_m\":0.2"), "{line}");
+            daemon
+                .write_all(Reply::ok("walk", None).to_line().as_bytes())
+                .unwrap();
+        });
+        let r = c
+            .call(&Request::Walk {
+                steps: 2,
+                stride_m: Some(0.2),
+                heading_deg: 0.0,
+            })
+            .unwrap();
+        assert!(r.ok, "{r:?}");
+    }
 
     #[test]
     fn missing_daemon_gives_a_helpful_error() {

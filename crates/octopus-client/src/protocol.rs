@@ -179,8 +179,11 @@ impl Request {
         "auth",
     ];
 
-    /// Range checks that do not need the robot's state.
-    fn validate(&self) -> Result<(), ProtocolError> {
+    /// Range checks that do not need the robot's state: the daemon applies
+    /// them to every request it parses, and [`Client::call`](crate::Client::call)
+    /// before sending (JSON has no NaN: serde_json would send a NaN stride
+    /// as `null`, which reads as "the default stride").
+    pub fn validate(&self) -> Result<(), ProtocolError> {
         let bad = |m: String| Err(ProtocolError::new(ErrorCode::BadParameter, m));
         match self {
             Request::Walk {
