@@ -168,6 +168,9 @@ pub struct Controller {
     link_stop_pending: bool,
     /// Per leg being put down after a fault: its current foot target (B, m).
     place_down: [Option<Vec3>; LEG_COUNT],
+    /// Legs whose place-down ended on the ground (until reset-fault): shown
+    /// as placed down, and not lowered again by a later fault.
+    placed_down: [bool; LEG_COUNT],
     /// Re-seed the gait with the measured feet when the drives are enabled.
     reseed_pending: bool,
     force_y_n: [f64; LEG_COUNT],
@@ -259,6 +262,7 @@ impl Controller {
             pending_link_lost: false,
             link_stop_pending: false,
             place_down: [None; LEG_COUNT],
+            placed_down: [false; LEG_COUNT],
             reseed_pending: false,
             force_y_n: [0.0; LEG_COUNT],
             deferred_stop: false,
@@ -439,6 +443,7 @@ impl Controller {
         }
         self.supervisor.hold_all();
         self.place_down = [None; LEG_COUNT];
+        self.placed_down = [false; LEG_COUNT];
         self.halt_gait();
         if self.mode != Mode::EStop {
             self.mode = Mode::Fault;
@@ -507,7 +512,10 @@ impl Controller {
         for leg in 0..LEG_COUNT {
             if r.legs[leg] != LegReaction::PlaceDown {
                 self.place_down[leg] = None;
-            } else if self.place_down[leg].is_none() && self.phases[leg].is_swinging() {
+            } else if self.place_down[leg].is_none()
+                && !self.placed_down[leg]
+                && self.phases[leg].is_swinging()
+            {
                 self.place_down[leg] = Some(self.feet_target_m[leg]);
             }
         }
@@ -540,6 +548,7 @@ impl Controller {
         self.pending_link_lost = false;
         self.link_stop_pending = false;
         self.place_down = [None; LEG_COUNT];
+        self.placed_down = [false; LEG_COUNT];
         if matches!(self.mode, Mode::Fault | Mode::EStop) {
             self.pending_estop = false;
             self.supervisor.release();
@@ -955,6 +964,7 @@ impl Controller {
             }
             if let Some(kind) = done {
                 self.place_down[leg] = None;
+                self.placed_down[leg] = kind == "placed_down";
                 let mut mask = [false; AXIS_COUNT];
                 mask[leg * 3..leg * 3 + 3].fill(true);
                 self.supervisor.hold_axes(&mask);
@@ -999,7 +1009,8 @@ impl Controller {
     }
 
     /// Each leg's phase for operators: while faulted, a leg that was
-    /// swinging is shown as held, or as placing down while it is lowered.
+    /// swinging is shown as held, as placing down while it is lowered, and
+    /// as placed down once it stands on the ground.
     fn leg_names(&self) -> [&'static str; LEG_COUNT] {
         std::array::from_fn(|i| {
             let p = self.phases[i];
@@ -1007,6 +1018,8 @@ impl Controller {
                 phase_name(p)
             } else if self.place_down[i].is_some() {
                 "placing-down"
+            } else if self.placed_down[i] {
+                "placed-down"
             } else {
                 "held"
             }

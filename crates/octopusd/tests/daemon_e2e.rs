@@ -421,9 +421,33 @@ fn a_drive_fault_in_stance_mid_walk_puts_the_swing_legs_down_and_dumps_the_fligh
         .collect();
     assert!(
         legs.iter()
-            .all(|l| ["stance", "held", "placing-down"].contains(l))
+            .all(|l| ["stance", "held", "placing-down", "placed-down"].contains(l))
             && legs.iter().filter(|l| **l != "stance").count() == 3,
         "{legs:?}"
+    );
+    // Lowered at 0.03 m/s, each of them reaches the ground within the
+    // swing height (< 0.3 m, 10 s) and is then shown placed down.
+    let placed = loop {
+        let s = status(&mut c);
+        let legs: Vec<String> = s["legs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|l| l.as_str().unwrap().to_string())
+            .collect();
+        if legs.iter().filter(|l| *l == "placed-down").count() == 3 {
+            break s;
+        }
+        assert!(
+            s["time_s"].as_f64().unwrap() < t_fault + 10.0,
+            "swinging legs not down 10 s after the fault: {legs:?}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let b = body(&placed);
+    assert!(
+        (b[1] - before[1]).abs() < 0.02,
+        "body dropped: {before:?} -> {b:?}"
     );
     // The injected fault clears at once, so reset-fault recovers; the walk
     // stays halted (no stale plan resumes) and the way on is sit.
