@@ -39,6 +39,10 @@ pub struct SafetyConfig {
     pub frozen_feedback_m: f64,
 }
 
+/// Fewest encoder counts of target travel the frozen-feedback rule may
+/// watch for: below that a healthy but slow axis can read the same count.
+pub const MIN_FROZEN_FEEDBACK_COUNTS: f64 = 100.0;
+
 /// Why a safety configuration was refused. Names the file, the key and the rule.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ConfigError {
@@ -87,9 +91,13 @@ impl SafetyConfig {
             current_cycles: 100,
             max_foot_force_n: 2.0 * robot.mass.total_mass_kg() * 9.81,
             foot_force_cycles: 20,
-            // 0.5 mm is 11 500 counts of the real encoder (22.9 M counts/m):
-            // an axis that follows cannot read the same value over it.
-            frozen_feedback_m: 0.0005,
+            // 0.05 mm is 1147 counts of the real encoder (22.9 M counts/m):
+            // an axis that follows cannot read the same value over it. The
+            // smaller the better: a drive that closes its loops on a frozen
+            // reading runs the actuator away until this trips (measured on
+            // the simulated robot: 13 mm in stance at 0.05 mm, 121 mm at
+            // 0.5 mm; docs/fault-matrix.md).
+            frozen_feedback_m: 0.00005,
         }
     }
 
@@ -163,6 +171,15 @@ impl SafetyConfig {
                 return Err(bad(k, 0.0, "must be at least 1 cycle"));
             }
         }
+        let min_frozen_m = MIN_FROZEN_FEEDBACK_COUNTS / robot.drive.counts_per_m;
+        if self.frozen_feedback_m < min_frozen_m {
+            return Err(bad(
+                "frozen_feedback_m",
+                self.frozen_feedback_m,
+                "must be at least 100 encoder counts (100 / drive.counts_per_m): an axis that \
+                 moves less may keep its reading",
+            ));
+        }
         if self.max_speed_m_s > robot.drive.max_speed_m_s {
             return Err(bad(
                 "max_speed_m_s",
@@ -230,6 +247,11 @@ mod tests {
         assert!((c.max_accel_m_s2 - by_hand).abs() < 1e-6 * by_hand);
         assert!((c.max_foot_force_n - 2.0 * 270.0 * 9.81).abs() < 1.0);
         c.validate(&r, Path::new("x")).unwrap();
+        // Frozen feedback: 0.05 mm of travel, over 1000 real counts.
+        assert!(c.frozen_feedback_m * r.drive.counts_per_m > 1000.0);
+        let mut just = c;
+        just.frozen_feedback_m = 100.0 / r.drive.counts_per_m;
+        just.validate(&r, Path::new("x")).unwrap();
     }
 
     #[test]
@@ -276,6 +298,8 @@ mod tests {
             ("current_limit_a = 100.0", "current_limit_a"),
             ("following_error_cycles = 0", "following_error_cycles"),
             ("max_foot_force_n = 0.0", "max_foot_force_n"),
+            // 100 counts of the real encoder are 4.36 µm.
+            ("frozen_feedback_m = 0.000004", "frozen_feedback_m"),
         ] {
             match SafetyConfig::from_toml_str(text, &r, Path::new("s.toml")) {
                 Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{text}"),

@@ -462,6 +462,20 @@ mod tests {
 
     impl Rig {
         fn new() -> Rig {
+            Rig::with(SafetyConfig::for_robot(&RobotDescription::octopus3()))
+        }
+
+        /// With the frozen-feedback rule at 0.5 mm (ten times the default),
+        /// for the hand-derived ramps below.
+        fn frozen_at_half_a_millimetre() -> Rig {
+            let robot = RobotDescription::octopus3();
+            Rig::with(SafetyConfig {
+                frozen_feedback_m: 0.0005,
+                ..SafetyConfig::for_robot(&robot)
+            })
+        }
+
+        fn with(cfg: SafetyConfig) -> Rig {
             let robot = RobotDescription::octopus3();
             let start: [f64; AXES] = std::array::from_fn(|a| STAND[a % 3]);
             let mut fb = BusFeedback::default();
@@ -470,8 +484,7 @@ mod tests {
                 f.status_word = StatusWord(StatusWord::encode(Cia402State::OperationEnabled));
             }
             Rig {
-                sup: Supervisor::new(&robot, SafetyConfig::for_robot(&robot), 0.001, &start)
-                    .unwrap(),
+                sup: Supervisor::new(&robot, cfg, 0.001, &start).unwrap(),
                 desired: start,
                 fb,
                 force: [Vec3::new(0.0, 500.0, 0.0); LEGS],
@@ -620,7 +633,7 @@ mod tests {
         // ≈ 0.09 mm, so after j cycles it has travelled 0.05·j − 0.09 mm,
         // more than 0.5 mm from j = 12 on; the rule checks the target sent
         // the cycle before, so it trips on cycle 13.
-        let mut r = Rig::new();
+        let mut r = Rig::frozen_at_half_a_millimetre();
         let start = r.desired[7];
         let mut tripped = None;
         for k in 1..=100 {
@@ -641,6 +654,30 @@ mod tests {
         assert!(v.value > 0.0005 && v.value <= 0.0005 + 0.00005, "{v:?}");
         assert_eq!(r.sup.latched().unwrap().rule, Rule::FrozenFeedback);
         assert_eq!(Rule::FrozenFeedback.reaction(), Reaction::Stop);
+    }
+
+    #[test]
+    fn by_default_a_frozen_reading_stops_after_a_twentieth_of_a_millimetre() {
+        // The same ramp with the default 0.05 mm. By hand: from rest the
+        // acceleration limit (13.8 m/s², 0.0138 mm per cycle² at 1 kHz)
+        // lets the sent target move 0.0138, 0.0276, 0.0414 mm in the first
+        // three cycles: 0.0414 mm after two, 0.0828 mm after three. The
+        // rule sees the target sent the cycle before, so it trips on
+        // cycle 4 with 0.0828 mm.
+        let mut r = Rig::new();
+        let a_dt2 = r.sup.config().max_accel_m_s2 * 1e-6;
+        let start = r.desired[7];
+        let tripped = (1..=100).find_map(|k| {
+            r.desired[7] = start + 0.00005 * k as f64;
+            let out = r.run();
+            out.violations()
+                .iter()
+                .find(|v| v.rule == Rule::FrozenFeedback)
+                .map(|v| (k, *v))
+        });
+        let (k, v) = tripped.expect("frozen feedback reported");
+        assert_eq!(k, 4, "{v:?}");
+        assert!((v.value - 6.0 * a_dt2).abs() < 1e-9, "{v:?}");
     }
 
     #[test]
@@ -683,7 +720,7 @@ mod tests {
         // Ten lost frames pass the last good reading again while the target
         // moves 0.05 mm per cycle (0.5 mm in all): not frozen. After the
         // loss the count starts from the first fresh reading.
-        let mut r = Rig::new();
+        let mut r = Rig::frozen_at_half_a_millimetre();
         let start = r.desired[7];
         for k in 1..=10 {
             r.sup.feedback_stale();

@@ -361,14 +361,14 @@ fn run_case(c: &Case) -> Outcome {
     let stuck = matches!(c.inject, Inject::Drive(InjectedFault::StuckEncoder { .. }));
     if stuck {
         // With its loops closed on the frozen reading the simulated drive
-        // lets the actuator run away while the target hardly moves: 71 mm in
-        // swing (0.38 s until the target had moved the rule's 0.5 mm), 121 mm
-        // in stance once the body move began (0.7 s), then its brake holds.
+        // lets the actuator run away while the target hardly moves: 39 mm in
+        // swing (0.25 s until the target had moved the rule's 0.05 mm), 13 mm
+        // in stance once the body move began (0.29 s), then its brake holds.
         // Only the drive can see this sooner (docs/fault-matrix.md); this
         // bound makes a slower detection or a missing brake fail here.
         let moved = (rig.sim().ground_truth().actuator_length_m[AXIS] - length_at_injection).abs();
         assert!(
-            moved < 0.15,
+            moved < 0.05,
             "the actuator ran {moved} m while its encoder was frozen"
         );
         eprintln!(
