@@ -32,6 +32,7 @@ impl Daemon {
             config: None,
             estimation: None,
             gait: None,
+            safety: None,
             backend: BackendChoice::Sim {
                 scenario: "flat".into(),
             },

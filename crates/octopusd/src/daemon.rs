@@ -50,6 +50,9 @@ pub struct DaemonOptions {
     pub estimation: Option<PathBuf>,
     /// Gait configuration file (`None`: the paper's defaults).
     pub gait: Option<PathBuf>,
+    /// Safety limits file: overrides on the robot-derived defaults (`None`:
+    /// the defaults).
+    pub safety: Option<PathBuf>,
     /// Backend.
     pub backend: BackendChoice,
     /// Where the MCAP log goes.
@@ -137,6 +140,20 @@ fn load_toml<T>(path: &Path, parse: impl FnOnce(&str) -> Result<T>) -> Result<T>
     parse(&text).with_context(|| format!("{}", path.display()))
 }
 
+/// The supervisor's limits: the defaults derived from `robot`, with the
+/// overrides of `path` if given (validated against the robot).
+pub fn safety_config(
+    path: Option<&Path>,
+    robot: &RobotDescription,
+) -> Result<octopus_safety::SafetyConfig> {
+    Ok(match path {
+        Some(p) => load_toml(p, |t| {
+            Ok(octopus_safety::SafetyConfig::from_toml_str(t, robot, p)?)
+        })?,
+        None => octopus_safety::SafetyConfig::for_robot(robot),
+    })
+}
+
 /// UTC `YYYYMMDD-HHMMSS` for log names (civil-from-days, no time-zone database).
 pub fn utc_stamp() -> String {
     let secs = std::time::SystemTime::now()
@@ -179,6 +196,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
     };
     let est_cfg = estimation_config(opts.estimation.as_deref())?;
     let gait_cfg = gait_config(opts.gait.as_deref())?;
+    let safety_cfg = safety_config(opts.safety.as_deref(), &robot)?;
     let mut metadata = BTreeMap::new();
     metadata.insert("robot".to_string(), robot.name.clone());
     metadata.insert(
@@ -225,7 +243,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         }
     };
     let dt = backend.cycle_period_s();
-    let mut controller = Controller::new(&robot, &est_cfg, gait_cfg, dt)?;
+    let mut controller = Controller::with_safety(&robot, &est_cfg, gait_cfg, safety_cfg, dt)?;
     controller.set_overrun_budget(opts.overrun_budget);
     let cal_path = opts
         .calibration

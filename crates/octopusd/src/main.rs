@@ -51,6 +51,10 @@ struct RunArgs {
     /// Gait configuration (default: the built-in config/gait.toml).
     #[arg(long)]
     gait: Option<PathBuf>,
+    /// Safety supervisor limits: a TOML table of overrides on the limits
+    /// derived from the robot description (docs/configuration.md).
+    #[arg(long)]
+    safety: Option<PathBuf>,
     /// Drive backend.
     #[arg(long, value_enum, default_value = "sim")]
     backend: BackendKind,
@@ -126,6 +130,7 @@ impl RunArgs {
             config: self.config.clone(),
             estimation: self.estimation.clone(),
             gait: self.gait.clone(),
+            safety: self.safety.clone(),
             backend,
             log_dir: self.log_dir.clone(),
             log_name: self.log_name.clone(),

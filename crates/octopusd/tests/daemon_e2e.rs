@@ -281,6 +281,70 @@ fn missing_socket_and_second_daemon_are_clear_errors() {
 }
 
 #[test]
+fn a_safety_file_is_validated_at_start_and_its_limits_are_applied() {
+    let dir = std::env::temp_dir().join(format!("octopusd-e2e-safety-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("safety.toml");
+    let run = |socket: &str| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_octopusd"));
+        cmd.args(["run", "--fast", "--rt-priority", "0", "--no-mlock"])
+            .arg("--safety")
+            .arg(&file)
+            .arg("--socket")
+            .arg(dir.join(socket))
+            .arg("--log-dir")
+            .arg(&dir);
+        cmd
+    };
+    // Below 100 encoder counts: refused before anything starts, naming the
+    // file, the key and the rule.
+    std::fs::write(&file, "frozen_feedback_m = 0.000001\n").unwrap();
+    let out = run("bad.sock").output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("safety.toml") && err.contains("frozen_feedback_m") && err.contains("100"),
+        "{err}"
+    );
+    assert!(!dir.join("bad.sock").exists(), "a socket was opened");
+    // A valid override is what the supervisor checks: a foot-force limit
+    // under the robot's weight per leg (270 kg over six legs: ~440 N; the
+    // robot rests on its feet at home) trips once the drives are enabled.
+    std::fs::write(&file, "max_foot_force_n = 300.0\n").unwrap();
+    let child = run("d.sock")
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let socket = dir.join("d.sock");
+    wait_for_socket(&socket);
+    let mut d = Daemon {
+        child,
+        socket,
+        log: dir.join("unused.mcap"),
+        dir: dir.clone(),
+    };
+    let mut c = leased(&d);
+    ok(&mut c, Request::Enable);
+    let t0 = status(&mut c)["time_s"].as_f64().unwrap();
+    let s = loop {
+        let s = status(&mut c);
+        if !s["fault"].is_null() {
+            break s;
+        }
+        assert!(
+            s["time_s"].as_f64().unwrap() - t0 < 10.0,
+            "no fault with a 300 N foot-force limit: {s}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(s["fault"].as_str().unwrap().contains("foot_force"), "{s}");
+    drop(c);
+    sigterm_and_wait(&mut d);
+}
+
+#[test]
 fn calibration_is_captured_persisted_and_checked_against_the_config() {
     let mut d = start("calib", "flat");
     let mut c = leased(&d);
