@@ -259,12 +259,10 @@ fn wait_for_motion(
         // The command is in effect once a snapshot shows it in progress, or
         // well after it was accepted (500 cycles, 0.5 s of robot time).
         let settled = seen_motion || s["cycle"].as_u64().unwrap_or(0) > c0 + 500;
-        let failed = match op {
-            // Disabling is how a fault or e-stop is left: only its own
-            // failure (a fault while switching off) counts.
-            Op::Disable => !s["fault"].is_null() && mode != "disabled",
-            _ => !s["fault"].is_null() || matches!(mode, "fault" | "estop" | "halted"),
-        };
+        // Disabling is also how a fault or an e-stop is left: the fault
+        // stays latched (until reset-fault) while the drives switch off.
+        let failed = !matches!(op, Op::Disable)
+            && (!s["fault"].is_null() || matches!(mode, "fault" | "estop" | "halted"));
         if failed {
             print_reply(&Reply::ok("status", Some(s.clone())), json, out)?;
             bail!("{name} ended in mode {mode}");

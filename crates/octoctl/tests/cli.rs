@@ -208,9 +208,19 @@ fn a_second_operator_is_refused_while_the_lease_is_held() {
     let s = d.status();
     assert!(s["motion"].is_null(), "the refused stand moved: {s}");
     assert!(ok(&d, &["status"]).starts_with("mode"));
-    // Stop needs no lease (anyone may stop the robot).
+    // Stop and e-stop need no lease (anyone may stop the robot).
     ok(&d, &["stop"]);
-    drop(holder);
+    ok(&d, &["estop"]);
+    assert_eq!(d.status()["mode"], "estop");
+    // Once the holder has gone, the e-stopped robot is switched off from
+    // the command line: disable waits until the drives are off, with the
+    // e-stop still latched until reset-fault.
+    if let Err(e) = holder.release() {
+        panic!("release: {e}");
+    }
+    let off = ok(&d, &["disable"]);
+    assert!(off.contains("mode disabled"), "{off}");
+    assert!(off.contains("fault estop"), "{off}");
 }
 
 /// Bad input exits non-zero with a message and moves nothing.
