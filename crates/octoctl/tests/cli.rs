@@ -15,7 +15,10 @@ use octopus_rt::RtConfig;
 use octopusd::daemon::{BackendChoice, DaemonEnd, DaemonOptions};
 
 /// A daemon running in a thread of the test; stopped (safely) on drop.
+/// One at a time: a `--fast` loop never sleeps, and several of them on the
+/// shared 2-core machine would starve the octoctl processes' heartbeats.
 struct Daemon {
+    _serial: std::sync::MutexGuard<'static, ()>,
     socket: PathBuf,
     dir: PathBuf,
     stop: Arc<AtomicBool>,
@@ -24,6 +27,8 @@ struct Daemon {
 
 impl Daemon {
     fn start(name: &str) -> Daemon {
+        static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
         let dir = std::env::temp_dir().join(format!("octoctl-cli-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
@@ -41,7 +46,9 @@ impl Daemon {
             socket: socket.clone(),
             tcp: None,
             auth_token_file: None,
-            lease_timeout_s: 1.0,
+            // Not under test here (tests/lease_e2e.rs in octopusd): long
+            // enough that a loaded machine cannot expire it between beats.
+            lease_timeout_s: 5.0,
             rt: RtConfig {
                 fifo_priority: None,
                 lock_memory: false,
@@ -68,6 +75,7 @@ impl Daemon {
             std::thread::sleep(Duration::from_millis(20));
         }
         Daemon {
+            _serial: serial,
             socket,
             dir,
             stop,
