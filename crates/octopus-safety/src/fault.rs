@@ -25,6 +25,13 @@ pub enum FaultEvent {
         /// Its error code (0x603F).
         error_code: u16,
     },
+    /// A drive that should be following left Operation Enabled without a
+    /// fault (switched off or quick-stopped by itself, or re-initialised
+    /// by the bus): it no longer follows its targets.
+    DriveDisabled {
+        /// Axis index 0–17.
+        axis: u8,
+    },
     /// More consecutive bad bus cycles than the budget ([`BusMonitor`]).
     BusFault {
         /// Consecutive bad cycles when it tripped.
@@ -49,6 +56,7 @@ impl FaultEvent {
     pub fn name(&self) -> &'static str {
         match self {
             FaultEvent::DriveFault { .. } => "drive_fault",
+            FaultEvent::DriveDisabled { .. } => "drive_disabled",
             FaultEvent::BusFault { .. } => "bus_fault",
             FaultEvent::Overruns { .. } => "loop_overruns",
             FaultEvent::EStop => "estop",
@@ -58,12 +66,14 @@ impl FaultEvent {
     }
 
     /// Numeric code for `CycleRecord::fault`, compatible with the daemon's
-    /// existing ones: 1 e-stop, 10 drive fault, 20 bus fault, 21 overruns,
+    /// existing ones: 1 e-stop, 10 drive fault, 11 drive disabled, 20 bus
+    /// fault, 21 overruns,
     /// 40 link lost, 100 + rule index for a supervisor violation.
     pub fn code(&self) -> u16 {
         match self {
             FaultEvent::EStop => 1,
             FaultEvent::DriveFault { .. } => 10,
+            FaultEvent::DriveDisabled { .. } => 11,
             FaultEvent::BusFault { .. } => 20,
             FaultEvent::Overruns { .. } => 21,
             FaultEvent::LinkLost => 40,
@@ -74,7 +84,9 @@ impl FaultEvent {
     /// Leg number 1–6 it concerns, or 0 for the whole robot (telemetry).
     pub fn leg_number(&self) -> u8 {
         match self {
-            FaultEvent::DriveFault { axis, .. } => axis / 3 + 1,
+            FaultEvent::DriveFault { axis, .. } | FaultEvent::DriveDisabled { axis } => {
+                axis / 3 + 1
+            }
             FaultEvent::Violation(v) => v.site.leg_index() as u8 + 1,
             _ => 0,
         }
@@ -84,7 +96,9 @@ impl FaultEvent {
     /// cycles, overruns, or the violation's value).
     pub fn event(&self) -> octopus_telemetry::EventRecord {
         let value = match self {
-            FaultEvent::DriveFault { axis, .. } => *axis as f64,
+            FaultEvent::DriveFault { axis, .. } | FaultEvent::DriveDisabled { axis } => {
+                *axis as f64
+            }
             FaultEvent::BusFault { bad_cycles } => *bad_cycles as f64,
             FaultEvent::Overruns { count } => *count as f64,
             FaultEvent::EStop | FaultEvent::LinkLost => 0.0,
@@ -220,7 +234,8 @@ impl Reactions {
             r
         };
         match *event {
-            FaultEvent::DriveFault { axis, .. } => {
+            // A drive that dropped out cannot hold either: the same as a fault.
+            FaultEvent::DriveFault { axis, .. } | FaultEvent::DriveDisabled { axis } => {
                 let leg = axis as usize / 3;
                 // If the failed leg was carrying load, get the swing legs down.
                 one_leg(
@@ -396,7 +411,7 @@ impl FaultMachine {
         // (The orderings make Hold win over PlaceDown and Run.)
         self.reactions.merge(&r);
         match event {
-            FaultEvent::DriveFault { axis, .. } => {
+            FaultEvent::DriveFault { axis, .. } | FaultEvent::DriveDisabled { axis } => {
                 self.drive_faulted[axis as usize % AXES] = true;
                 self.fault = true;
             }
@@ -626,6 +641,32 @@ mod tests {
             );
         }
         assert_eq!(r.gait, GaitReaction::Halt);
+    }
+
+    #[test]
+    fn a_drive_that_drops_out_of_operation_is_treated_like_a_faulted_one() {
+        // Leg 4 (stance) actuator 1 switches itself off: the same reactions
+        // as a fault there, and a cause that is gone once it can be enabled
+        // again (it reports no fault).
+        let mut a = FaultMachine::new();
+        a.on_event(FaultEvent::DriveDisabled { axis: 9 }, &T1_SWING, 5);
+        let mut b = FaultMachine::new();
+        b.on_event(
+            FaultEvent::DriveFault {
+                axis: 9,
+                error_code: 1,
+            },
+            &T1_SWING,
+            5,
+        );
+        assert_eq!(a.reactions(), b.reactions());
+        assert_eq!(a.state(), FaultState::Fault);
+        let e = FaultEvent::DriveDisabled { axis: 9 };
+        assert_eq!(
+            (e.name(), e.code(), e.leg_number()),
+            ("drive_disabled", 11, 4)
+        );
+        assert!(a.reset(&Conditions::CLEAR).is_ok());
     }
 
     #[test]

@@ -161,6 +161,8 @@ pub struct Controller {
     bus_ok: bool,
     /// Per axis: its drive reported fault last cycle (events on the edge).
     drive_faulted: [bool; AXIS_COUNT],
+    /// Per axis: out of Operation Enabled without a fault (edge detection).
+    drive_off: [bool; AXIS_COUNT],
     /// Operator commands that become fault events in the next cycle.
     pending_estop: bool,
     pending_link_lost: bool,
@@ -258,6 +260,7 @@ impl Controller {
             missed_periods: 0,
             bus_ok: true,
             drive_faulted: [false; AXIS_COUNT],
+            drive_off: [false; AXIS_COUNT],
             pending_estop: false,
             pending_link_lost: false,
             link_stop_pending: false,
@@ -487,7 +490,9 @@ impl Controller {
                 code: ev.code(),
                 cause: ev.name(),
                 location: match ev {
-                    FaultEvent::DriveFault { axis, .. } => Some(axis),
+                    FaultEvent::DriveFault { axis, .. } | FaultEvent::DriveDisabled { axis } => {
+                        Some(axis)
+                    }
                     FaultEvent::Violation(v) => Some(match v.site {
                         octopus_safety::ViolationSite::Axis(a) => a,
                         octopus_safety::ViolationSite::Leg(l) => l,
@@ -622,6 +627,15 @@ impl Controller {
                 );
             }
             self.drive_faulted[ax] = faulted;
+            // A drive that should follow but is no longer in Operation
+            // Enabled (switched off, quick-stopped by itself, or powered
+            // down by a bus re-initialisation) does not follow its targets:
+            // an event like a fault. Only on fresh feedback.
+            let off = !faulted && st != Cia402State::OperationEnabled;
+            if off && self.bus_ok && self.mode == Mode::Enabled && !self.drive_off[ax] {
+                self.on_fault(FaultEvent::DriveDisabled { axis: ax as u8 }, rec);
+            }
+            self.drive_off[ax] = off;
         }
         // 2. Forward kinematics of the measured lengths.
         let fk_ok = match self.body.forward(&lengths, self.seeds.as_ref()) {
