@@ -88,6 +88,11 @@ pub enum BusError {
         /// The AL status code it reports.
         al_status_code: u16,
     },
+    /// The backend rode through a bad cycle itself (see
+    /// [`DriveBus::feedback_fresh`]): the feedback is the last good one
+    /// again. The daemon hands such a cycle to the controller as this error.
+    #[error("bad cycle ridden through by the backend: feedback repeated from the last good cycle")]
+    RiddenThrough,
     /// Anything else the backend reports, with its own message.
     #[error("{0}")]
     Backend(String),
@@ -124,5 +129,17 @@ pub trait DriveBus {
     fn cycle_correction_ns(&mut self, wake_latency_ns: u64) -> i64 {
         let _ = wake_latency_ns;
         0
+    }
+
+    /// Whether the last [`exchange`](Self::exchange) read new feedback. A
+    /// backend that rides through a bad cycle itself (returns `Ok` with the
+    /// previous feedback, as EtherCAT does within its bad-cycle budget)
+    /// returns false for that cycle, so that the controller treats the
+    /// repeated reading as stale, not as axes that stopped moving (the
+    /// frozen-feedback rule), and counts the cycle against its own bus
+    /// fault budget. The default (backends that report every bad cycle as
+    /// an error) is true.
+    fn feedback_fresh(&self) -> bool {
+        true
     }
 }

@@ -213,7 +213,10 @@ impl SegmentServer {
                             let now_ns = start.elapsed().as_nanos() as u64;
                             let ok = segment
                                 .lock()
-                                .map(|mut seg| seg.process_frame(&mut buf[..n], now_ns))
+                                .map(|mut seg| {
+                                    seg.process_frame(&mut buf[..n], now_ns)
+                                        && !seg.take_reply_lost()
+                                })
                                 .unwrap_or(false);
                             if ok && !take(&f.drop_next) {
                                 if take(&f.delay_next) {

@@ -5,7 +5,7 @@
 use crate::drive::DriveConfig;
 use crate::esc::{EscDevice, HOP_DELAY_NS, Logical};
 use crate::layout::reg;
-use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
+use octopus_bus::{AXIS_COUNT, BusError, BusFeedback, DriveBus, DriveCommand};
 
 /// EtherType of EtherCAT.
 pub const ETHERCAT_ETHERTYPE: u16 = 0x88A4;
@@ -57,6 +57,9 @@ pub struct SegmentStats {
     pub cycles: u64,
     /// Plant exchanges that returned an error.
     pub plant_errors: u64,
+    /// Process-data frames whose reply the plant declared lost (a
+    /// frame-loss burst of the simulated robot: its exchange timed out).
+    pub lost_replies: u64,
 }
 
 /// The emulated segment: devices in line order, the first nearest the
@@ -73,6 +76,8 @@ pub struct Segment {
     /// SYNC0 phase of the reference clock when the last process-data
     /// datagram passed it.
     last_pdi_sync0_phase_ns: Option<u64>,
+    /// The plant lost the frame just processed (see [`Segment::take_reply_lost`]).
+    reply_lost: bool,
 }
 
 impl std::fmt::Debug for Segment {
@@ -109,6 +114,7 @@ impl Segment {
             stats: SegmentStats::default(),
             clock_rate_offset_ppb: 0,
             last_pdi_sync0_phase_ns: None,
+            reply_lost: false,
         };
         s.apply_feedback();
         s
@@ -184,6 +190,15 @@ impl Segment {
     /// own view of how the MainDevice's cycle sits against SYNC0.
     pub fn last_pdi_sync0_phase_ns(&self) -> Option<u64> {
         self.last_pdi_sync0_phase_ns
+    }
+
+    /// Whether the frame just processed must be lost on its way back: the
+    /// plant's exchange for its cycle timed out (a frame-loss burst of the
+    /// simulated robot, scenario kind `frame-loss`). Links and servers ask
+    /// after each frame and then drop the reply, so that the MainDevice
+    /// sees the loss as a real segment's missing frame. Clears the flag.
+    pub fn take_reply_lost(&mut self) -> bool {
+        std::mem::take(&mut self.reply_lost)
     }
 
     /// Runs the time-driven parts (watchdogs) without a frame. `now_ns` is
@@ -370,12 +385,15 @@ impl Segment {
                 }
             };
         }
-        if self
-            .plant
-            .exchange(&self.commands, &mut self.feedback)
-            .is_err()
-        {
-            self.stats.plant_errors += 1;
+        match self.plant.exchange(&self.commands, &mut self.feedback) {
+            Ok(()) => {}
+            // The plant's bus lost this cycle's frame (the simulated robot's
+            // frame-loss bursts): the reply must not reach the MainDevice.
+            Err(BusError::Timeout { .. }) => {
+                self.reply_lost = true;
+                self.stats.lost_replies += 1;
+            }
+            Err(_) => self.stats.plant_errors += 1,
         }
         self.stats.cycles += 1;
         self.apply_feedback();

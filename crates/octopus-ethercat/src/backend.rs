@@ -149,6 +149,12 @@ pub struct CycleStats {
     pub reinits: u64,
 }
 
+/// Cycles after the bus declared [`BusState::LinkLost`] in which each
+/// exchange first probes whether frames flow again (one frame, at most a
+/// frame timeout). Longer outages fall back to one attempt per 200 ms, so
+/// that a dead segment does not cost the loop a frame timeout every cycle.
+pub const PROBE_CYCLES: u32 = 20;
+
 /// The EtherCAT backend: a [`DriveBus`] over 18 CiA 402 drives in CSP.
 ///
 /// Start-up ([`open`](Self::open), [`in_process`](Self::in_process)):
@@ -171,11 +177,12 @@ pub struct CycleStats {
 ///
 /// | event | reaction |
 /// |---|---|
-/// | no reply in `pdu_timeout_us`, or wrong working counter, for at most `bad_cycle_budget` cycles in a row | ride through: `Ok` with the last feedback, counted in [`CycleStats::ridden_through`] |
-/// | the same, one cycle more | `Err(Timeout / WorkingCounter / LinkDown)`; state [`BusState::LinkLost`]: the controller's safety reaction |
+/// | no reply in `pdu_timeout_us`, or wrong working counter, for at most `bad_cycle_budget` cycles in a row | ride through: `Ok` with the last feedback, counted in [`CycleStats::ridden_through`]; [`feedback_fresh`](DriveBus::feedback_fresh) is false |
+/// | the same, one cycle more | `Err(Timeout / WorkingCounter / LinkDown)`; state [`BusState::LinkLost`]: the controller's safety reaction (its own bad-cycle budget) |
+/// | in `LinkLost`, the next [`PROBE_CYCLES`] cycles | each sends one probe exchange first: if every drive kept OP the bus resumes at once (a burst of lost frames costs only its own cycles; the drives stay enabled), otherwise `Err` |
 /// | a drive not in OP (AL error, e.g. SM watchdog 0x001B) | `Err(DriveBusState)` at once, naming the axis, AL state and code; state [`BusState::DriveNotOperational`] |
 /// | late or malformed reply | refused by the transport (counted), frame treated as lost |
-/// | link back / frames flowing again | with `auto_reinit` (default), every 200 ms: continue if all drives kept OP, else acknowledge AL errors and request OP, else re-initialise the segment; drives come back with their power stage off: call [`enable`](Self::enable) |
+/// | link back / frames flowing again | with `auto_reinit` (default), every 200 ms (and at once when a probe got an answer): continue if all drives kept OP, else acknowledge AL errors and request OP, else re-initialise the segment; drives come back with their power stage off: call [`enable`](Self::enable) |
 /// | CiA 402 fault in a drive | bus `Ok`; status word and 0x603F tell the controller; [`enable`](Self::enable) resets it once the cause is gone, else fails naming the drive stuck in "fault" |
 ///
 /// SDO calls ([`sdo_read_u32`](Self::sdo_read_u32)) run between cycles and
@@ -191,6 +198,8 @@ pub struct EthercatBus {
     state: BusState,
     last_feedback: BusFeedback,
     consecutive_bad: u32,
+    /// Probes left in the current link loss (see [`PROBE_CYCLES`]).
+    probes_left: u32,
     stats: CycleStats,
     expected_wkc: u16,
     last_recovery: Option<Instant>,
@@ -351,6 +360,7 @@ impl EthercatBus {
             stats: CycleStats::default(),
             expected_wkc: 3 * AXIS_COUNT as u16,
             last_recovery: None,
+            probes_left: 0,
             bad_axis: None,
             phase_lock: DcPhaseLock::new(1, 0),
             pending_dc_time_ns: None,
@@ -743,7 +753,23 @@ impl EthercatBus {
         let timeout_s = self.config.enable_timeout_s;
         let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
         let mut fb = self.last_feedback;
-        self.exchange(&self.hold(ControlWord::DISABLE_VOLTAGE, &fb), &mut fb)?;
+        // A fresh reading first, holding where the drives are: a drive
+        // already in Operation Enabled (the bus resumed after lost frames
+        // without re-initialising) stays enabled; any other is switched
+        // off and brought up by its enabler.
+        let first: [DriveCommand; AXIS_COUNT] = std::array::from_fn(|i| {
+            let enabled = fb.axes[i].status_word.state() == Cia402State::OperationEnabled;
+            DriveCommand {
+                target_position_m: fb.axes[i].position_m,
+                control_word: if enabled {
+                    ControlWord::ENABLE_OPERATION
+                } else {
+                    ControlWord::DISABLE_VOLTAGE
+                },
+                mode: OperationMode::CyclicSyncPosition,
+            }
+        });
+        self.exchange(&first, &mut fb)?;
         loop {
             let mut cmds = [DriveCommand::default(); AXIS_COUNT];
             let mut all = true;
@@ -866,6 +892,21 @@ impl EthercatBus {
         }
     }
 
+    /// One exchange in [`BusState::LinkLost`]: back to Running if every
+    /// drive answered in OP with the full working counter. Returns whether
+    /// the segment answered at all.
+    fn probe(&mut self) -> bool {
+        match self.tx_rx() {
+            Ok(r) if r.all_op() && r.working_counter() == self.expected_wkc => {
+                self.state = BusState::Running;
+                self.consecutive_bad = 0;
+                true
+            }
+            Ok(_) => true,
+            Err(_) => false,
+        }
+    }
+
     fn acknowledge_al_errors(&mut self) -> Result<(), EthercatError> {
         let md = self.maindevice;
         let g = self.group.as_ref().ok_or_else(|| EthercatError::Bus {
@@ -914,6 +955,7 @@ impl EthercatBus {
             return Ok(());
         }
         self.state = BusState::LinkLost;
+        self.probes_left = PROBE_CYCLES;
         if !self.transport.link_up() {
             return Err(BusError::LinkDown {
                 interface: self.interface.clone(),
@@ -946,11 +988,25 @@ impl DriveBus for EthercatBus {
         feedback: &mut BusFeedback,
     ) -> Result<(), BusError> {
         self.stats.cycles += 1;
+        // Early in a link loss: one probe exchange; resumes if every drive
+        // kept OP, tells whether the segment answers at all.
+        let mut answered = false;
+        if self.config.auto_reinit
+            && self.state == BusState::LinkLost
+            && self.probes_left > 0
+            && self.transport.link_up()
+        {
+            self.probes_left -= 1;
+            answered = self.probe();
+        }
         if self.state != BusState::Running {
-            let due = self
-                .last_recovery
-                .is_none_or(|t| t.elapsed() > Duration::from_millis(200));
-            if self.config.auto_reinit && due && self.recover().is_ok() {
+            let due = answered
+                || self
+                    .last_recovery
+                    .is_none_or(|t| t.elapsed() > Duration::from_millis(200));
+            // A silent segment early in the loss: keep probing, no re-init.
+            let silent_probe = self.probes_left > 0 && !answered;
+            if self.config.auto_reinit && due && !silent_probe && self.recover().is_ok() {
                 // Back in OP; continue with this cycle.
             } else {
                 *feedback = self.last_feedback;
@@ -965,6 +1021,10 @@ impl DriveBus for EthercatBus {
                     }
                     _ if !self.transport.link_up() => BusError::LinkDown {
                         interface: self.interface.clone(),
+                    },
+                    // The probe of this cycle got no reply.
+                    _ if silent_probe => BusError::Timeout {
+                        timeout_us: self.config.pdu_timeout_us,
                     },
                     _ => BusError::Backend(format!(
                         "EtherCAT segment on {} not running",
@@ -1059,5 +1119,11 @@ impl DriveBus for EthercatBus {
             Some(t) => self.phase_lock.update(t, wake_latency_ns).correction_ns,
             None => 0,
         }
+    }
+
+    /// False after a ridden-through bad cycle (its feedback is the last
+    /// good cycle's) until the next good exchange.
+    fn feedback_fresh(&self) -> bool {
+        self.consecutive_bad == 0
     }
 }

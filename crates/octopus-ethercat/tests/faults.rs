@@ -53,8 +53,8 @@ fn until_ok(bus: &mut EthercatBus, fb: &mut BusFeedback, limit: Duration) -> Vec
     }
 }
 
-/// After recovery the drives are powered down; enabling again works and
-/// they follow a new target.
+/// After recovery enabling works (the drives were powered down by a
+/// re-initialisation, or kept enabled) and they follow a new target.
 fn re_enable_and_follow(r: &mut Rig, fb: &mut BusFeedback) {
     r.bus.enable().expect("re-enable");
     let target = START_M + 0.005;
@@ -85,7 +85,11 @@ fn one_lost_frame_is_ridden_through() {
     assert_eq!(fb, before);
     assert_eq!(r.bus.stats().ridden_through, 1);
     assert_eq!(r.bus.state(), BusState::Running);
+    // ... and says that the feedback is not new (the controller must not
+    // read it as axes that stopped), until the next good cycle.
+    assert!(!r.bus.feedback_fresh());
     let res = run(&mut r.bus, START_M, 20, &mut fb);
+    assert!(r.bus.feedback_fresh());
     assert!(res.iter().all(|x| x.is_ok()), "{res:?} {:?}", r.bus.stats());
     // Drives never noticed: still enabled.
     assert!(
@@ -128,16 +132,29 @@ fn recovered_then_follows(r: &mut Rig, fb: &mut BusFeedback, errors: &[BusError]
     re_enable_and_follow(r, fb);
 }
 
+/// A burst shorter than the probe window: the bus probes every cycle after
+/// the budget and resumes with the first answer; the drives kept OP and
+/// stay enabled (no re-initialisation). Each lost frame costs one cycle.
 fn lost_burst(n: u32) {
     let (mut r, mut fb) = running();
+    let budget = r.bus.config().bad_cycle_budget;
     r.link.drop_next.store(n, Ordering::SeqCst);
     ride_through_then_timeout(&mut r, &mut fb);
     let errors = until_ok(&mut r.bus, &mut fb, Duration::from_secs(20));
+    // The budget's cycles and the failing one, then one lost probe per
+    // cycle: n frames, n cycles.
+    assert_eq!(errors.len() as u32, n - budget - 1, "{errors:?}");
+    assert_eq!(r.bus.stats().reinits, 0);
+    assert!(
+        fb.axes
+            .iter()
+            .all(|a| a.status_word.state() == Cia402State::OperationEnabled)
+    );
     recovered_then_follows(&mut r, &mut fb, &errors);
 }
 
 #[test]
-fn ten_lost_frames_stop_then_recover() {
+fn ten_lost_frames_cost_ten_cycles_and_the_drives_stay_enabled() {
     lost_burst(10);
 }
 
@@ -173,6 +190,9 @@ fn an_outage_of_a_hundred_frames_stops_then_recovers() {
         "outage {outage:?}: {lost} frames lost, recovered after {took:?}, {} re-inits",
         r.bus.stats().reinits
     );
+    // Past the probe window the bus re-initialises (the drives' 500 ms
+    // watchdog dropped them to SAFE-OP meanwhile anyway).
+    assert!(r.bus.stats().reinits >= 1);
     recovered_then_follows(&mut r, &mut fb, &errors);
 }
 
@@ -438,4 +458,81 @@ fn a_frame_lost_during_start_up_costs_an_attempt_not_the_start() {
     };
     let e = EthercatBus::in_process(config, &desc, segment, link).unwrap_err();
     assert!(e.is_timeout(), "{e}");
+}
+
+/// A follower plant whose own bus loses the next `lose` frames, as the
+/// simulated robot's frame-loss bursts do (its exchange times out).
+struct LossyPlant {
+    inner: FollowerPlant,
+    lose: Arc<std::sync::atomic::AtomicU32>,
+}
+
+impl DriveBus for LossyPlant {
+    fn exchange(
+        &mut self,
+        commands: &[octopus_bus::DriveCommand; AXIS_COUNT],
+        feedback: &mut BusFeedback,
+    ) -> Result<(), BusError> {
+        let lost = self
+            .lose
+            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |v| v.checked_sub(1))
+            .is_ok();
+        let mut scratch = *feedback;
+        self.inner.exchange(commands, &mut scratch)?;
+        if lost {
+            return Err(BusError::Timeout { timeout_us: 1000 });
+        }
+        *feedback = scratch;
+        Ok(())
+    }
+
+    fn cycle_period_s(&self) -> f64 {
+        self.inner.cycle_period_s()
+    }
+}
+
+#[test]
+fn a_frame_the_plant_loses_never_reaches_the_maindevice() {
+    let _serial = serial();
+    let desc = RobotDescription::octopus3();
+    let lose = Arc::new(std::sync::atomic::AtomicU32::new(0));
+    let plant = LossyPlant {
+        inner: FollowerPlant::new(&desc, START_M, TAU_S),
+        lose: lose.clone(),
+    };
+    let segment = Arc::new(Mutex::new(Segment::for_robot(&desc, Box::new(plant))));
+    let mut bus = EthercatBus::in_process(
+        test_config(),
+        &desc,
+        segment.clone(),
+        Arc::new(LinkFaults::default()),
+    )
+    .expect("start-up");
+    bus.enable().expect("enable");
+    let mut fb = BusFeedback::default();
+    assert!(
+        run(&mut bus, START_M, 20, &mut fb)
+            .iter()
+            .all(|x| x.is_ok())
+    );
+    let received = bus.transport_stats().received;
+    lose.store(3, Ordering::SeqCst);
+    for _ in 0..3 {
+        bus.exchange(&csp([START_M; AXIS_COUNT]), &mut fb).unwrap();
+    }
+    // Three replies withheld: ridden through on the last feedback, and the
+    // transport received nothing for them.
+    assert_eq!(bus.stats().ridden_through, 3, "{:?}", bus.stats());
+    assert_eq!(bus.transport_stats().received, received);
+    assert_eq!(segment.lock().unwrap().stats().lost_replies, 3);
+    let res = run(&mut bus, START_M, 20, &mut fb);
+    assert!(res.iter().all(|x| x.is_ok()), "{res:?}");
+    // The drives never noticed: still enabled.
+    assert!(
+        fb.axes
+            .iter()
+            .all(|a| a.status_word.state() == Cia402State::OperationEnabled),
+        "{:?}",
+        fb.axes.map(|a| a.status_word)
+    );
 }

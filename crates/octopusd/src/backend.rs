@@ -13,7 +13,10 @@ pub enum Backend {
 }
 
 impl Backend {
-    /// One exchange.
+    /// One exchange. A cycle the bus rode through on its last feedback
+    /// (`DriveBus::feedback_fresh` false) is [`BusError::RiddenThrough`]
+    /// here: the controller must know the reading is stale, and it applies
+    /// its own bus-fault budget to such cycles like to any bad cycle.
     pub fn exchange(
         &mut self,
         commands: &[DriveCommand; AXIS_COUNT],
@@ -21,7 +24,14 @@ impl Backend {
     ) -> Result<(), BusError> {
         match self {
             Backend::Sim(s) => s.exchange(commands, feedback),
-            Backend::Bus(b) => b.exchange(commands, feedback),
+            Backend::Bus(b) => {
+                b.exchange(commands, feedback)?;
+                if b.feedback_fresh() {
+                    Ok(())
+                } else {
+                    Err(BusError::RiddenThrough)
+                }
+            }
         }
     }
 

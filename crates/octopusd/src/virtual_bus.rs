@@ -57,8 +57,9 @@ pub fn run(args: &VirtualBusArgs) -> Result<()> {
     }
     let s = segment.lock().map(|s| s.stats()).unwrap_or_default();
     eprintln!(
-        "octopusd virtual-bus: stopped after {} frames, {} cycles, {} rejected",
-        s.frames, s.cycles, s.rejected
+        "octopusd virtual-bus: stopped after {} frames, {} cycles, {} rejected, {} lost \
+         (the simulator's frame-loss bursts)",
+        s.frames, s.cycles, s.rejected, s.lost_replies
     );
     Ok(())
 }

@@ -194,10 +194,17 @@ fn link_down_for_a_second_faults_safely_and_recovers_by_reset() {
     // Motion is refused while faulted; the daemon keeps serving.
     assert!(!c.call(&Request::Stand).unwrap().ok);
     r.veth.set_main_up(true).expect("ip link set up");
-    // The backend re-initialises once frames flow; the operator clears the fault.
+    reset_until(&mut c, "home");
+    let (ok_exit, err) = sigterm(&mut r.daemon);
+    assert!(ok_exit, "{err}");
+}
+
+/// After a bus fault: the backend re-initialises once frames flow and the
+/// operator clears the fault. `reset-fault` is refused, naming the cause,
+/// until the bus exchanges cleanly again; then the robot is in `mode`.
+fn reset_until(c: &mut impl Call, mode: &str) {
     let t0 = Instant::now();
     loop {
-        // Refused, naming the cause, until the bus exchanges cleanly again.
         let reply = c.call(&Request::ResetFault).unwrap();
         if !reply.ok {
             let msg = reply
@@ -208,17 +215,99 @@ fn link_down_for_a_second_faults_safely_and_recovers_by_reset() {
             assert!(msg.contains("the drive bus is still failing"), "{reply:?}");
         }
         std::thread::sleep(Duration::from_millis(500));
-        let s = status(&mut c);
-        if s["mode"] == "home" && s["fault"].is_null() {
-            break;
+        let s = status(c);
+        if s["mode"] == mode && s["fault"].is_null() {
+            return;
         }
         assert!(
             t0.elapsed() < Duration::from_secs(30),
             "did not recover: {s}"
         );
     }
+}
+
+/// A scenario file on flat ground whose simulator loses `cycles` frames
+/// the first time leg 5 is loaded mid-step; behind the virtual bus the
+/// lost frames are EtherCAT replies that never come back.
+fn frame_loss_scenario(tag: &str, cycles: u32) -> PathBuf {
+    let sc = std::env::temp_dir().join(format!("octopusd-ecat-{tag}-{}.toml", std::process::id()));
+    std::fs::write(
+        &sc,
+        format!(
+            "name = \"flat-frame-loss\"\nseed = 1\n[[faults]]\nkind = \"frame-loss\"\n\
+             at_s = 0.0\nwhen = \"stance\"\nleg = 5\ncycles = {cycles}\n"
+        ),
+    )
+    .unwrap();
+    sc
+}
+
+/// Walks 4 steps on `scenario` until the walk ends or faults; the status.
+fn walk_four(c: &mut impl Call) -> serde_json::Value {
+    stand_up(c);
+    ok(
+        c,
+        Request::Walk {
+            steps: 4,
+            stride_m: None,
+            heading_deg: 0.0,
+        },
+    );
+    wait_until(c, "walking", 10.0, |s| s["mode"] == "walking");
+    wait_until(c, "walk ended", 240.0, |s| {
+        s["mode"] == "standing" || s["mode"] == "halted" || !s["fault"].is_null()
+    });
+    status(c)
+}
+
+#[test]
+fn five_frames_lost_over_ethercat_mid_walk_are_ridden_through() {
+    let sc = frame_loss_scenario("l5", 5);
+    let Some(mut r) = rig("r", sc.to_str().unwrap()) else {
+        let _ = std::fs::remove_file(&sc);
+        return;
+    };
+    let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
+    let s = walk_four(&mut c);
+    assert!(s["fault"].is_null(), "{s}");
+    assert_eq!(s["steps_done"], 4, "{s}");
+    c.release().unwrap();
     let (ok_exit, err) = sigterm(&mut r.daemon);
     assert!(ok_exit, "{err}");
+    // The five replies were withheld by the segment, not answered late.
+    let (_, bus_err) = sigterm(&mut r.bus);
+    assert!(bus_err.contains("5 lost"), "{bus_err}");
+    let _ = std::fs::remove_file(&sc);
+}
+
+#[test]
+fn twenty_five_frames_lost_over_ethercat_mid_walk_stop_safely_and_recover() {
+    let sc = frame_loss_scenario("l25", 25);
+    let Some(mut r) = rig("b", sc.to_str().unwrap()) else {
+        let _ = std::fs::remove_file(&sc);
+        return;
+    };
+    let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
+    let s = walk_four(&mut c);
+    // More than the bad-cycle budget (10): a bus fault, every drive quick
+    // stopped, the walk halted; the daemon keeps serving.
+    assert_eq!(s["fault"], "bus_fault", "{s}");
+    assert!(!c.call(&Request::Stand).unwrap().ok);
+    // The remaining lost frames go to the backend's re-initialisation
+    // probes (one per 200 ms); then reset-fault recovers, the walk stays
+    // halted, sit brings the robot home.
+    reset_until(&mut c, "halted");
+    ok(&mut c, Request::Sit);
+    wait_until(&mut c, "home", 120.0, |s| {
+        assert!(s["fault"].is_null(), "{s}");
+        s["mode"] == "home"
+    });
+    c.release().unwrap();
+    let (ok_exit, err) = sigterm(&mut r.daemon);
+    assert!(ok_exit && err.contains("flight recorder"), "{err}");
+    let (_, bus_err) = sigterm(&mut r.bus);
+    assert!(bus_err.contains("25 lost"), "{bus_err}");
+    let _ = std::fs::remove_file(&sc);
 }
 
 #[test]
