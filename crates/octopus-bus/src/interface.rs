@@ -75,16 +75,17 @@ pub enum BusError {
     /// The link (network interface) is down.
     #[error("link down on {interface}")]
     LinkDown {
-        /// The interface name.
-        interface: String,
+        /// The interface name (shared: building the error must not
+        /// allocate on the real-time path).
+        interface: std::sync::Arc<str>,
     },
     /// A drive left its operational bus state (e.g. EtherCAT OP → SAFE-OP).
     #[error("{axis}: bus state {state} (AL status code {al_status_code:#06x})")]
     DriveBusState {
         /// The drive.
         axis: AxisId,
-        /// The state it is in now.
-        state: String,
+        /// The state it is in now (e.g. "SAFE-OP + error").
+        state: &'static str,
         /// The AL status code it reports.
         al_status_code: u16,
     },
@@ -93,9 +94,10 @@ pub enum BusError {
     /// again. The daemon hands such a cycle to the controller as this error.
     #[error("bad cycle ridden through by the backend: feedback repeated from the last good cycle")]
     RiddenThrough,
-    /// Anything else the backend reports, with its own message.
+    /// Anything else the backend reports, with its own message (static
+    /// where it can be, so that reporting it does not allocate).
     #[error("{0}")]
-    Backend(String),
+    Backend(std::borrow::Cow<'static, str>),
 }
 
 /// A drive backend: simulated robot, EtherCAT segment, …

@@ -194,7 +194,7 @@ pub struct EthercatBus {
     transport: TransportKind,
     group: Option<RunningGroup>,
     layout: ImageLayout,
-    interface: String,
+    interface: Arc<str>,
     state: BusState,
     last_feedback: BusFeedback,
     consecutive_bad: u32,
@@ -353,7 +353,7 @@ impl EthercatBus {
             transport,
             group: None,
             layout,
-            interface,
+            interface: interface.into(),
             state: BusState::LinkLost,
             last_feedback: BusFeedback::default(),
             consecutive_bad: 0,
@@ -964,19 +964,23 @@ impl EthercatBus {
         Err(err)
     }
 
-    fn state_name(s: u16) -> String {
-        let base = match s & 0x0F {
-            1 => "INIT",
-            2 => "PRE-OP",
-            3 => "BOOT",
-            4 => "SAFE-OP",
-            8 => "OP",
-            _ => "unknown",
-        };
-        if s & 0x10 != 0 {
-            format!("{base} + error")
-        } else {
-            base.to_string()
+    /// The AL state's name, with " + error" when the error flag is set
+    /// (static: used on the real-time path).
+    fn state_name(s: u16) -> &'static str {
+        let error = s & 0x10 != 0;
+        match (s & 0x0F, error) {
+            (1, false) => "INIT",
+            (1, true) => "INIT + error",
+            (2, false) => "PRE-OP",
+            (2, true) => "PRE-OP + error",
+            (3, false) => "BOOT",
+            (3, true) => "BOOT + error",
+            (4, false) => "SAFE-OP",
+            (4, true) => "SAFE-OP + error",
+            (8, false) => "OP",
+            (8, true) => "OP + error",
+            (_, false) => "unknown",
+            (_, true) => "unknown + error",
         }
     }
 }
@@ -1026,10 +1030,9 @@ impl DriveBus for EthercatBus {
                     _ if silent_probe => BusError::Timeout {
                         timeout_us: self.config.pdu_timeout_us,
                     },
-                    _ => BusError::Backend(format!(
-                        "EtherCAT segment on {} not running",
-                        self.interface
-                    )),
+                    _ => BusError::Backend(
+                        "EtherCAT segment not running (re-initialisation pending)".into(),
+                    ),
                 });
             }
         }
@@ -1059,7 +1062,7 @@ impl DriveBus for EthercatBus {
             }
             Err(e) => {
                 return self.bad_cycle(
-                    BusError::Backend(format!("EtherCAT exchange: {e}")),
+                    BusError::Backend(format!("EtherCAT exchange: {e}").into()),
                     feedback,
                 );
             }

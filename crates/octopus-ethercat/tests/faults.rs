@@ -254,7 +254,7 @@ fn interface_down_for_one_second_reports_link_down_then_reinitialises() {
     assert!(
         errors
             .iter()
-            .any(|e| matches!(e, BusError::LinkDown { interface } if interface == "emulated")),
+            .any(|e| matches!(e, BusError::LinkDown { interface } if &**interface == "emulated")),
         "{errors:?}"
     );
     r.link.down.store(false, Ordering::SeqCst);
@@ -291,7 +291,7 @@ fn a_drive_dropping_to_safe_op_is_reported_acknowledged_and_recovered() {
                 leg: 2,
                 actuator: 2
             },
-            state: "SAFE-OP + error".into(),
+            state: "SAFE-OP + error",
             al_status_code: code::SYNC_ERROR,
         }
     );

@@ -147,3 +147,46 @@ fn veth_exchange_allocates_nothing_on_the_control_and_transport_threads() {
         "allocations on the transport thread in 100 warm-up and {CYCLES} cycles"
     );
 }
+
+/// Runs `n` exchanges with the allocator armed; (errors, allocations).
+fn count_errors(bus: &mut EthercatBus, fb: &mut BusFeedback, n: u32) -> (u32, u64) {
+    let cmds = csp([START_M; AXIS_COUNT]);
+    ALLOCATIONS.store(0, Ordering::Relaxed);
+    ARMED.with(|a| a.set(true));
+    let mut errors = 0;
+    for _ in 0..n {
+        errors += bus.exchange(&cmds, fb).is_err() as u32;
+        let _ = bus.cycle_correction_ns(0);
+    }
+    ARMED.with(|a| a.set(false));
+    (errors, ALLOCATIONS.load(Ordering::Relaxed))
+}
+
+#[test]
+fn a_burst_of_lost_frames_and_a_link_down_allocate_nothing_on_the_control_thread() {
+    // The fault paths run at 1 kHz too: ride-through, the error of the
+    // cycle past the budget, the probes, and the errors while the link is
+    // down are built without allocating (static texts, a shared interface
+    // name). Re-initialisation is start-up again and may allocate; it is
+    // kept out of these windows.
+    let mut r = rig(test_config());
+    r.bus.enable().unwrap();
+    let mut fb = BusFeedback::default();
+    let cmds = csp([START_M; AXIS_COUNT]);
+    for _ in 0..100 {
+        r.bus.exchange(&cmds, &mut fb).unwrap();
+    }
+    // Ten lost frames: 3 ridden through, the failing cycle, 6 lost probes,
+    // then the bus resumes.
+    r.link.drop_next.store(10, Ordering::SeqCst);
+    let (errors, allocations) = count_errors(&mut r.bus, &mut fb, 20);
+    assert_eq!(errors, 7, "{:?}", r.bus.stats());
+    assert_eq!(allocations, 0, "allocations over a 10-frame burst");
+    assert_eq!(r.bus.stats().reinits, 0);
+    // The link down for 30 cycles: every one an error naming the link.
+    r.link.down.store(true, Ordering::SeqCst);
+    let (errors, allocations) = count_errors(&mut r.bus, &mut fb, 30);
+    r.link.down.store(false, Ordering::SeqCst);
+    assert!(errors >= 27, "{errors} errors");
+    assert_eq!(allocations, 0, "allocations while the link is down");
+}

@@ -71,7 +71,7 @@ fn over_veth_drives_reach_op_enable_follow_and_survive_the_link_going_down() {
     assert!(
         errors
             .iter()
-            .any(|e| matches!(e, BusError::LinkDown { interface } if *interface == veth.main)),
+            .any(|e| matches!(e, BusError::LinkDown { interface } if **interface == *veth.main)),
         "{errors:?}"
     );
     assert_eq!(bus.state(), BusState::LinkLost);

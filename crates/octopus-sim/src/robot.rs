@@ -926,7 +926,8 @@ impl DriveBus for SimRobot {
                 return Err(BusError::Backend(format!(
                     "{axis}: target position {} m is not a finite value within the drive's 32-bit counts; cycle not executed",
                     c.target_position_m
-                )));
+                )
+                .into()));
             }
         }
         if self.cycle_once(commands, feedback) {
