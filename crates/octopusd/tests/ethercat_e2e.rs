@@ -141,7 +141,8 @@ fn wait_until(
 
 /// Enables the drives over the bus and stands the robot up (`c` holds the lease).
 fn stand_up(c: &mut impl Call) {
-    ok(c, Request::Enable);
+    let r = c.call(&Request::Enable).unwrap();
+    assert!(r.ok, "enable refused: {r:?}; status {}", status(c));
     wait_until(c, "enabled", 30.0, |s| s["mode"] == "home");
     ok(c, Request::Stand);
     wait_until(c, "standing", 60.0, |s| s["mode"] == "standing");
@@ -260,54 +261,61 @@ fn walk_four(c: &mut impl Call) -> serde_json::Value {
     status(c)
 }
 
-#[test]
-fn five_frames_lost_over_ethercat_mid_walk_are_ridden_through() {
-    let sc = frame_loss_scenario("l5", 5);
-    let Some(mut r) = rig("r", sc.to_str().unwrap()) else {
+/// Walks 4 steps over EtherCAT while `cycles` frames are lost mid-step
+/// (see [`frame_loss_scenario`]), hands the walk's end status to `then`,
+/// and checks that the daemon stopped cleanly and the virtual bus withheld
+/// exactly those replies (lost, not answered late). The daemon's stderr.
+fn lost_frames_mid_walk(
+    tag: &str,
+    cycles: u32,
+    then: impl FnOnce(&mut octopus_client::LeasedClient, &serde_json::Value),
+) -> Option<String> {
+    let sc = frame_loss_scenario(tag, cycles);
+    let Some(mut r) = rig(tag, sc.to_str().unwrap()) else {
         let _ = std::fs::remove_file(&sc);
-        return;
+        return None;
     };
     let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
     let s = walk_four(&mut c);
-    assert!(s["fault"].is_null(), "{s}");
-    assert_eq!(s["steps_done"], 4, "{s}");
+    then(&mut c, &s);
     c.release().unwrap();
     let (ok_exit, err) = sigterm(&mut r.daemon);
     assert!(ok_exit, "{err}");
-    // The five replies were withheld by the segment, not answered late.
     let (_, bus_err) = sigterm(&mut r.bus);
-    assert!(bus_err.contains("5 lost"), "{bus_err}");
+    assert!(bus_err.contains(&format!(" {cycles} lost")), "{bus_err}");
     let _ = std::fs::remove_file(&sc);
+    Some(err)
+}
+
+#[test]
+fn five_frames_lost_over_ethercat_mid_walk_are_ridden_through() {
+    lost_frames_mid_walk("l5", 5, |_, s| {
+        assert!(s["fault"].is_null(), "{s}");
+        assert_eq!(s["steps_done"], 4, "{s}");
+    });
 }
 
 #[test]
 fn twenty_five_frames_lost_over_ethercat_mid_walk_stop_safely_and_recover() {
-    let sc = frame_loss_scenario("l25", 25);
-    let Some(mut r) = rig("b", sc.to_str().unwrap()) else {
-        let _ = std::fs::remove_file(&sc);
-        return;
-    };
-    let mut c = Client::connect(&r.socket).unwrap().acquire_lease().unwrap();
-    let s = walk_four(&mut c);
-    // More than the bad-cycle budget (10): a bus fault, every drive quick
-    // stopped, the walk halted; the daemon keeps serving.
-    assert_eq!(s["fault"], "bus_fault", "{s}");
-    assert!(!c.call(&Request::Stand).unwrap().ok);
-    // The remaining lost frames go to the backend's re-initialisation
-    // probes (one per 200 ms); then reset-fault recovers, the walk stays
-    // halted, sit brings the robot home.
-    reset_until(&mut c, "halted");
-    ok(&mut c, Request::Sit);
-    wait_until(&mut c, "home", 120.0, |s| {
-        assert!(s["fault"].is_null(), "{s}");
-        s["mode"] == "home"
+    let err = lost_frames_mid_walk("l25", 25, |c, s| {
+        // More than the controller's bad-cycle budget (10): a bus fault,
+        // every drive quick stopped, the walk halted; the daemon keeps
+        // serving.
+        assert_eq!(s["fault"], "bus_fault", "{s}");
+        assert!(!c.call(&Request::Stand).unwrap().ok);
+        // The bus probes each cycle (20 cycles, all lost here), then
+        // re-initialises; reset-fault recovers once it exchanges cleanly,
+        // the walk stays halted, sit brings the robot home.
+        reset_until(c, "halted");
+        ok(c, Request::Sit);
+        wait_until(c, "home", 120.0, |s| {
+            assert!(s["fault"].is_null(), "{s}");
+            s["mode"] == "home"
+        });
     });
-    c.release().unwrap();
-    let (ok_exit, err) = sigterm(&mut r.daemon);
-    assert!(ok_exit && err.contains("flight recorder"), "{err}");
-    let (_, bus_err) = sigterm(&mut r.bus);
-    assert!(bus_err.contains("25 lost"), "{bus_err}");
-    let _ = std::fs::remove_file(&sc);
+    if let Some(err) = err {
+        assert!(err.contains("flight recorder"), "{err}");
+    }
 }
 
 #[test]
