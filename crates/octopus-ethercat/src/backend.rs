@@ -995,11 +995,11 @@ impl DriveBus for EthercatBus {
         // Early in a link loss: one probe exchange; resumes if every drive
         // kept OP, tells whether the segment answers at all.
         let mut answered = false;
-        if self.config.auto_reinit
+        let probed = self.config.auto_reinit
             && self.state == BusState::LinkLost
             && self.probes_left > 0
-            && self.transport.link_up()
-        {
+            && self.transport.link_up();
+        if probed {
             self.probes_left -= 1;
             answered = self.probe();
         }
@@ -1009,7 +1009,7 @@ impl DriveBus for EthercatBus {
                     .last_recovery
                     .is_none_or(|t| t.elapsed() > Duration::from_millis(200));
             // A silent segment early in the loss: keep probing, no re-init.
-            let silent_probe = self.probes_left > 0 && !answered;
+            let silent_probe = probed && !answered;
             if self.config.auto_reinit && due && !silent_probe && self.recover().is_ok() {
                 // Back in OP; continue with this cycle.
             } else {

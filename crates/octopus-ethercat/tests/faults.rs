@@ -275,6 +275,14 @@ fn interface_down_for_one_second_reports_link_down_then_reinitialises() {
 #[test]
 fn a_drive_dropping_to_safe_op_is_reported_acknowledged_and_recovered() {
     let (mut r, mut fb) = running();
+    // First a burst the bus rides out by probing, leaving its probe window
+    // part-used: recovering from what follows must not depend on it.
+    r.link.drop_next.store(5, Ordering::SeqCst);
+    for _ in 0..10 {
+        let _ = r.bus.exchange(&csp([START_M; AXIS_COUNT]), &mut fb);
+    }
+    assert_eq!(r.bus.state(), BusState::Running);
+    assert_eq!(r.bus.stats().reinits, 0);
     r.segment
         .lock()
         .unwrap()
