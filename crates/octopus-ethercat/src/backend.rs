@@ -149,6 +149,12 @@ pub struct CycleStats {
     pub reinits: u64,
 }
 
+/// Pause between start-up attempts: four frame timeouts, 200 ms to 1 s.
+fn startup_retry_pause(config: &EthercatConfig) -> Duration {
+    Duration::from_micros(4 * config.pdu_timeout_us)
+        .clamp(Duration::from_millis(200), Duration::from_secs(1))
+}
+
 /// Cycles after the bus declared [`BusState::LinkLost`] in which each
 /// exchange first probes whether frames flow again (one frame, at most a
 /// frame timeout). Longer outages fall back to one attempt per 200 ms, so
@@ -380,6 +386,10 @@ impl EthercatBus {
                 Err(e) if attempt < bus.config.startup_attempts && e.is_timeout() => {
                     first.get_or_insert_with(|| e.to_string());
                     attempt += 1;
+                    // Let replies still in flight arrive (and be refused)
+                    // before the next attempt reuses the frame indices: a
+                    // late reply must not be taken for a new request's.
+                    std::thread::sleep(startup_retry_pause(&bus.config));
                 }
                 Err(e) => {
                     let mut e = bus.with_link_counts(e);

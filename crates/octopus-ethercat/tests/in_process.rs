@@ -11,7 +11,7 @@ use octopus_ethercat::{CurrentSource, EthercatError, PdoEntry};
 
 #[test]
 fn eighteen_drives_reach_op_enable_and_follow_a_ramp() {
-    let mut r = rig(test_config());
+    let mut r = rig(steady_config());
     {
         let seg = r.segment.lock().unwrap();
         assert_eq!(seg.len(), AXIS_COUNT);
@@ -81,7 +81,7 @@ fn eighteen_drives_reach_op_enable_and_follow_a_ramp() {
 
 #[test]
 fn sdo_reads_and_writes_reach_the_right_drive() {
-    let r = rig(test_config());
+    let r = rig(steady_config());
     let axis = AxisId {
         leg: 2,
         actuator: 3,
@@ -118,7 +118,7 @@ fn sdo_reads_and_writes_reach_the_right_drive() {
 #[test]
 fn the_drives_use_the_configured_mapping() {
     // A non-default mapping: no velocity, torque instead of current, mode by SDO only.
-    let mut config = test_config();
+    let mut config = steady_config();
     config.rx_pdo = vec![
         PdoEntry {
             index: 0x607A,

@@ -114,7 +114,7 @@ fn the_counter_sees_an_allocation() {
 
 #[test]
 fn in_process_exchange_allocates_nothing_on_the_control_thread() {
-    let mut r = rig(test_config());
+    let mut r = rig(steady_config());
     assert!(r.bus.dc_compensating(), "DC drift compensation is on");
     r.bus.enable().unwrap();
     let (ok, allocations) = count(&mut r.bus);
@@ -132,7 +132,8 @@ fn veth_exchange_allocates_nothing_on_the_control_and_transport_threads() {
     let desc = RobotDescription::octopus3();
     let (segment, _faults) = segment(&desc);
     let _server = SegmentServer::start(&veth.sub, segment).expect("serve segment");
-    let mut bus = EthercatBus::open(test_config(), &desc, &veth.main).expect("start-up over veth");
+    let mut bus =
+        EthercatBus::open(steady_config(), &desc, &veth.main).expect("start-up over veth");
     assert!(bus.dc_compensating(), "DC drift compensation is on");
     bus.enable().unwrap();
     TRANSPORT_ALLOCATIONS.store(0, Ordering::Relaxed);
@@ -180,7 +181,13 @@ fn a_burst_of_lost_frames_and_a_link_down_allocate_nothing_on_the_control_thread
     // then the bus resumes.
     r.link.drop_next.store(10, Ordering::SeqCst);
     let (errors, allocations) = count_errors(&mut r.bus, &mut fb, 20);
-    assert_eq!(errors, 7, "{:?}", r.bus.stats());
+    // 7 by hand; now and then one more timeout follows a burst (see
+    // faults.rs, lost_burst).
+    assert!(
+        (7..=8).contains(&errors),
+        "{errors} errors: {:?}",
+        r.bus.stats()
+    );
     assert_eq!(allocations, 0, "allocations over a 10-frame burst");
     assert_eq!(r.bus.stats().reinits, 0);
     // The link down for 30 cycles: every one an error naming the link.

@@ -64,7 +64,7 @@ fn rig(tag: &str, scenario: &str) -> Option<Rig> {
     std::fs::write(
         &cfg,
         "[ethercat]\npdu_timeout_us = 50000\nmailbox_timeout_ms = 1000\n\
-         sm_watchdog_ms = 500\ndc_static_sync_iterations = 100\n",
+         sm_watchdog_ms = 500\ndc_static_sync_iterations = 100\nstartup_attempts = 8\n",
     )
     .unwrap();
     let bus = Proc(

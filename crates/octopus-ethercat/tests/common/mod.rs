@@ -39,8 +39,27 @@ pub fn test_config() -> EthercatConfig {
         // is retried fine (checked at frames 10 to 7000 over veth), so this
         // was the shared machine stalling more than once; five attempts ride
         // that out. The start-up error now names the first failure too.
-        startup_attempts: 5,
+        // CI then failed with all five attempts spent in 2.3 s after 3 late
+        // replies: attempts followed each other at once, so a stall covered
+        // several of them. Attempts now pause (>= 200 ms) for late replies
+        // to drain, and the tests allow eight.
+        startup_attempts: 8,
         ..EthercatConfig::default()
+    }
+}
+
+/// [`test_config`] for tests that assert every cycle is good: frames get
+/// 5 s. The shared VM stalls now and then for 50 to 100 ms as a whole
+/// (measured: 2 to 3 frames in 200 000 timed out at 50 ms in-process, at
+/// real-time and at normal priority alike, with every reply received), so
+/// a run of thousands of cycles at 50 ms is not all good by construction.
+/// Fault tests keep the 50 ms: there each lost frame costs one timeout.
+pub fn steady_config() -> EthercatConfig {
+    EthercatConfig {
+        pdu_timeout_us: 5_000_000,
+        // Above the frame timeout, as in test_config.
+        sm_watchdog_ms: 6_000,
+        ..test_config()
     }
 }
 
