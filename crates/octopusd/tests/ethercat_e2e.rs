@@ -45,7 +45,13 @@ struct Rig {
     daemon: Proc,
     socket: PathBuf,
     dir: PathBuf,
+    /// One rig at a time (dropped last): each `--fast` daemon takes a whole
+    /// core, and five at once on the 2-core CI machine starved the last
+    /// one's EtherCAT start-up past its attempts.
+    _serial: std::sync::MutexGuard<'static, ()>,
 }
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 impl Drop for Rig {
     fn drop(&mut self) {
@@ -54,6 +60,7 @@ impl Drop for Rig {
 }
 
 fn rig(tag: &str, scenario: &str) -> Option<Rig> {
+    let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let veth = veth_pair(tag)?;
     let dir = std::env::temp_dir().join(format!("octopusd-ecat-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -105,8 +112,16 @@ fn rig(tag: &str, scenario: &str) -> Option<Rig> {
             .spawn()
             .unwrap(),
     );
+    let mut daemon = daemon;
     let t0 = Instant::now();
     while UnixStream::connect(&socket).is_err() {
+        if let Ok(Some(st)) = daemon.0.try_wait() {
+            let mut err = String::new();
+            if let Some(mut e) = daemon.0.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut e, &mut err);
+            }
+            panic!("octopusd exited ({st}) before bringing the segment up: {err}");
+        }
         assert!(
             t0.elapsed() < Duration::from_secs(60),
             "octopusd did not bring the EtherCAT segment up"
@@ -119,6 +134,7 @@ fn rig(tag: &str, scenario: &str) -> Option<Rig> {
         daemon,
         socket,
         dir,
+        _serial: serial,
     })
 }
 
