@@ -213,10 +213,7 @@ impl SegmentServer {
                             let now_ns = start.elapsed().as_nanos() as u64;
                             let ok = segment
                                 .lock()
-                                .map(|mut seg| {
-                                    seg.process_frame(&mut buf[..n], now_ns)
-                                        && !seg.take_reply_lost()
-                                })
+                                .map(|mut seg| seg.process_frame(&mut buf[..n], now_ns))
                                 .unwrap_or(false);
                             if ok && !take(&f.drop_next) {
                                 if take(&f.delay_next) {

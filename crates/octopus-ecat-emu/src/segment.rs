@@ -76,8 +76,6 @@ pub struct Segment {
     /// SYNC0 phase of the reference clock when the last process-data
     /// datagram passed it.
     last_pdi_sync0_phase_ns: Option<u64>,
-    /// The plant lost the frame just processed (see [`Segment::take_reply_lost`]).
-    reply_lost: bool,
 }
 
 impl std::fmt::Debug for Segment {
@@ -114,7 +112,6 @@ impl Segment {
             stats: SegmentStats::default(),
             clock_rate_offset_ppb: 0,
             last_pdi_sync0_phase_ns: None,
-            reply_lost: false,
         };
         s.apply_feedback();
         s
@@ -192,15 +189,6 @@ impl Segment {
         self.last_pdi_sync0_phase_ns
     }
 
-    /// Whether the frame just processed must be lost on its way back: the
-    /// plant's exchange for its cycle timed out (a frame-loss burst of the
-    /// simulated robot, scenario kind `frame-loss`). Links and servers ask
-    /// after each frame and then drop the reply, so that the MainDevice
-    /// sees the loss as a real segment's missing frame. Clears the flag.
-    pub fn take_reply_lost(&mut self) -> bool {
-        std::mem::take(&mut self.reply_lost)
-    }
-
     /// Runs the time-driven parts (watchdogs) without a frame. `now_ns` is
     /// host time, as for [`process_frame`](Self::process_frame).
     pub fn tick(&mut self, now_ns: u64) {
@@ -219,8 +207,11 @@ impl Segment {
     /// the source MAC marked locally administered by the first device.
     /// `now_ns` is the host's time; the segment's time base (DC clocks,
     /// watchdog) is derived from it at the set clock rate. Returns
-    /// false (and leaves the frame alone) for frames that are not valid
-    /// EtherCAT; a real segment would drop those.
+    /// whether the reply goes back to the MainDevice: false (and the frame
+    /// left alone) for frames that are not valid EtherCAT, which a real
+    /// segment would drop, and false for a frame whose cycle the plant
+    /// lost (its exchange timed out: the simulated robot's frame-loss
+    /// bursts), so the MainDevice sees a missing reply.
     pub fn process_frame(&mut self, frame: &mut [u8], now_ns: u64) -> bool {
         if !self.valid(frame) {
             self.stats.rejected += 1;
@@ -255,7 +246,7 @@ impl Segment {
             .iter_mut()
             .fold(false, |any, d| d.take_outputs_written() | any)
         {
-            self.cycle();
+            return self.cycle();
         }
         true
     }
@@ -372,7 +363,9 @@ impl Segment {
         }
     }
 
-    fn cycle(&mut self) {
+    /// One plant cycle with the devices' outputs; false if the plant lost
+    /// its frame.
+    fn cycle(&mut self) -> bool {
         for (i, d) in self.devices.iter_mut().enumerate().take(AXIS_COUNT) {
             self.commands[i] = if d.apply_outputs() {
                 d.drive.command()
@@ -385,18 +378,22 @@ impl Segment {
                 }
             };
         }
-        match self.plant.exchange(&self.commands, &mut self.feedback) {
-            Ok(()) => {}
+        let delivered = match self.plant.exchange(&self.commands, &mut self.feedback) {
+            Ok(()) => true,
             // The plant's bus lost this cycle's frame (the simulated robot's
             // frame-loss bursts): the reply must not reach the MainDevice.
             Err(BusError::Timeout { .. }) => {
-                self.reply_lost = true;
                 self.stats.lost_replies += 1;
+                false
             }
-            Err(_) => self.stats.plant_errors += 1,
-        }
+            Err(_) => {
+                self.stats.plant_errors += 1;
+                true
+            }
+        };
         self.stats.cycles += 1;
         self.apply_feedback();
+        delivered
     }
 
     fn apply_feedback(&mut self) {

@@ -172,7 +172,7 @@ impl Link for EmulatedLink {
                 Some(c) => c.ns(),
                 None => (now - self.start).as_nanos() as u64,
             };
-            seg.process_frame(&mut f, t_ns) && !seg.take_reply_lost()
+            seg.process_frame(&mut f, t_ns)
         };
         if !ok || self.faults.in_outage(now) || take(&self.faults.drop_next) {
             return Ok(());
