@@ -19,7 +19,7 @@ pub struct ExportArgs {
 
 /// Writes the CSV and says where. The log is streamed, one cycle at a
 /// time ([`LogReader`]), so a long log does not have to fit in memory.
-pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
+pub fn run(args: &ExportArgs, json: bool, out: &mut impl Write) -> Result<()> {
     let mut log = LogReader::open(&args.log)?;
     let path = args
         .out
@@ -125,6 +125,15 @@ pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
             return Err(e.into());
         }
     };
+    if json {
+        let v = serde_json::json!({
+            "csv": path,
+            "cycles": cycles,
+            "truncated": truncated.as_ref().map(|t| t.to_string()),
+        });
+        writeln!(out, "{v}")?;
+        return Ok(());
+    }
     writeln!(out, "wrote {} ({cycles} cycles)", path.display())?;
     if let Some(t) = &truncated {
         writeln!(out, "warning: the log is truncated: {t}")?;
@@ -166,7 +175,7 @@ mod tests {
             out: Some(csv.clone()),
         };
         let mut said = Vec::new();
-        run(&args, &mut said).unwrap();
+        run(&args, false, &mut said).unwrap();
         let said = String::from_utf8(said).unwrap();
         assert!(
             said.contains("(5000 cycles)") && !said.contains("truncated"),
@@ -186,7 +195,7 @@ mod tests {
             out: Some(csv.clone()),
         };
         let mut said = Vec::new();
-        run(&args, &mut said).unwrap();
+        run(&args, false, &mut said).unwrap();
         let said = String::from_utf8(said).unwrap();
         assert!(said.contains("warning: the log is truncated"), "{said}");
         let rows = std::fs::read_to_string(&csv).unwrap().lines().count();

@@ -3,10 +3,12 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use octopus_kinematics::{Mat3, Vec3};
 use octopus_robot::RobotDescription;
+
+use crate::outcome::{Exit, Failure};
 
 /// Arguments of `octoctl kin`.
 #[derive(Debug, Args)]
@@ -60,49 +62,90 @@ enum KinOp {
     },
 }
 
-/// Runs `octoctl kin`, printing to `out`.
-pub fn run(args: &KinArgs, out: &mut impl Write) -> Result<()> {
+/// Runs `octoctl kin`, printing to `out`: text, or with `json` one JSON
+/// object (keys in docs/kinematics.md) whose numbers are full f64
+/// precision (serde_json writes the shortest representation that reads
+/// back to the same f64).
+pub fn run(args: &KinArgs, json: bool, out: &mut impl Write) -> Result<()> {
     let robot = match &args.config {
         Some(p) => RobotDescription::load(p)?,
         None => RobotDescription::octopus3(),
     };
     let body = robot.body_kinematics();
-    let (leg_name, idx, pose, lengths, foot_leg) =
-        match &args.op {
-            KinOp::Ik {
-                leg,
-                frame,
-                x,
-                y,
-                z,
-            } => {
-                let d = find(&robot, leg)?;
-                let i = d.number as usize - 1;
-                let p = Vec3::new(*x, *y, *z);
-                let p_leg = match frame {
-                    Frame::Body => body.mounting(i).to_leg(&p),
-                    Frame::Leg => p,
-                };
-                let sol = body.leg(i).inverse(&p_leg).with_context(|| {
-                    format!("leg {} ({}): no inverse kinematics", d.number, d.name)
-                })?;
-                (d.name.clone(), i, sol.pose, sol.lengths_m, p_leg)
-            }
-            KinOp::Fk { leg, l1, l2, l3 } => {
-                let d = find(&robot, leg)?;
-                let i = d.number as usize - 1;
-                let l = Vec3::new(*l1, *l2, *l3);
-                let sol = body.leg(i).forward(&l, None).with_context(|| {
-                    format!("leg {} ({}): no forward kinematics", d.number, d.name)
-                })?;
-                (d.name.clone(), i, sol.pose, l, sol.foot_m)
-            }
-        };
+    let (leg_name, idx, pose, lengths, foot_leg) = match &args.op {
+        KinOp::Ik {
+            leg,
+            frame,
+            x,
+            y,
+            z,
+        } => {
+            let d = find(&robot, leg)?;
+            let i = d.number as usize - 1;
+            let p = Vec3::new(*x, *y, *z);
+            let p_leg = match frame {
+                Frame::Body => body.mounting(i).to_leg(&p),
+                Frame::Leg => p,
+            };
+            let sol = body.leg(i).inverse(&p_leg).map_err(|e| {
+                no_solution(format!(
+                    "leg {} ({}): no inverse kinematics: {e}",
+                    d.number, d.name
+                ))
+            })?;
+            (d.name.clone(), i, sol.pose, sol.lengths_m, p_leg)
+        }
+        KinOp::Fk { leg, l1, l2, l3 } => {
+            let d = find(&robot, leg)?;
+            let i = d.number as usize - 1;
+            let l = Vec3::new(*l1, *l2, *l3);
+            let sol = body.leg(i).forward(&l, None).map_err(|e| {
+                no_solution(format!(
+                    "leg {} ({}): no forward kinematics: {e}",
+                    d.number, d.name
+                ))
+            })?;
+            (d.name.clone(), i, sol.pose, l, sol.foot_m)
+        }
+    };
     let jac = body
         .leg(idx)
         .jacobians(&pose)
         .with_context(|| format!("leg {}: Jacobian", idx + 1))?;
-    let foot_body = body.mounting(idx).to_body(&foot_leg);
+    // The foot asked for is printed as given (not through a round trip of
+    // the frame change).
+    let foot_body = match &args.op {
+        KinOp::Ik {
+            frame: Frame::Body,
+            x,
+            y,
+            z,
+            ..
+        } => Vec3::new(*x, *y, *z),
+        _ => body.mounting(idx).to_body(&foot_leg),
+    };
+    if json {
+        let frame = match &args.op {
+            KinOp::Ik { frame, .. } => match frame {
+                Frame::Body => "body",
+                Frame::Leg => "leg",
+            },
+            KinOp::Fk { .. } => "lengths",
+        };
+        let v = serde_json::json!({
+            "leg": idx + 1,
+            "leg_name": leg_name,
+            "frame": frame,
+            "lengths_m": xyz(&lengths),
+            "foot_leg_m": xyz(&foot_leg),
+            "foot_body_m": xyz(&foot_body),
+            "u1_angles_deg": [pose.alpha_rad.to_degrees(), pose.beta_rad.to_degrees()],
+            "velocity_jacobian": rows(&jac.ik),
+            "force_jacobian": rows(&jac.force),
+        });
+        writeln!(out, "{v}")?;
+        return Ok(());
+    }
     writeln!(out, "leg {} ({leg_name})", idx + 1)?;
     writeln!(
         out,
@@ -126,19 +169,39 @@ pub fn run(args: &KinArgs, out: &mut impl Write) -> Result<()> {
     Ok(())
 }
 
+/// A foot or lengths the leg cannot reach (exit 1, code `no_solution`).
+fn no_solution(message: String) -> Failure {
+    Failure::new(Exit::Refused, "no_solution", "kin", message)
+}
+
+fn xyz(v: &Vec3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// A 3 x 3 matrix as its rows.
+fn rows(m: &Mat3) -> [[f64; 3]; 3] {
+    [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]])
+}
+
 fn find<'a>(robot: &'a RobotDescription, leg: &str) -> Result<&'a octopus_robot::LegDescription> {
     match robot.find_leg(leg) {
         Some(d) => Ok(d),
-        None => bail!(
-            "no leg {leg:?} in {}: use a name ({}) or a number 1-6",
-            robot.source.display(),
-            robot
-                .legs
-                .iter()
-                .map(|l| l.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
+        None => Err(Failure::new(
+            Exit::Refused,
+            "unknown_leg",
+            "kin",
+            format!(
+                "no leg {leg:?} in {}: use a name ({}) or a number 1-6",
+                robot.source.display(),
+                robot
+                    .legs
+                    .iter()
+                    .map(|l| l.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        )
+        .into()),
     }
 }
 
@@ -171,7 +234,7 @@ mod tests {
             anyhow::bail!("not a kin command");
         };
         let mut out = Vec::new();
-        run(&k, &mut out)?;
+        run(&k, cli.json, &mut out)?;
         Ok(String::from_utf8(out)?)
     }
 

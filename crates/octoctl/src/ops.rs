@@ -13,11 +13,13 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Subcommand;
 use octopus_client::{Client, LeasedClient, Reply, Request};
+
+use crate::outcome::{Exit, Failure};
 
 /// Where the daemon listens.
 #[derive(Debug, Clone)]
@@ -79,6 +81,14 @@ pub enum Op {
 }
 
 impl Op {
+    /// The command's name as typed (`watch`, `walk`, …).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Op::Watch { .. } => "watch",
+            op => op.request().name(),
+        }
+    }
+
     fn request(&self) -> Request {
         match *self {
             Op::Status => Request::Status,
@@ -164,7 +174,9 @@ fn in_progress(op: &Op, s: &serde_json::Value) -> bool {
     }
 }
 
-/// Sends the command and prints the answer.
+/// Sends the command and prints the answer; a refusal, an unreachable
+/// daemon or a motion that did not complete is an error carrying its exit
+/// status ([`Failure`]).
 pub fn run(
     op: &Op,
     target: &Target,
@@ -178,18 +190,34 @@ pub fn run(
     }
     let mut client = connect(target, token_file)?;
     let reply = client.call(&req)?;
-    print_reply(&reply, json, out)?;
     if !reply.ok {
-        bail!("{} refused", req.name());
+        return Err(refusal(&req, &reply).into());
     }
     if let Op::Watch { .. } = op {
+        let mut view = Live::new(json);
+        view.watch(&reply, out)?;
         loop {
             let r = client.next_reply()?;
-            print_reply(&r, json, out)?;
-            out.flush()?;
+            view.watch(&r, out)?;
         }
     }
+    print_reply(&reply, json, out)?;
+    // `estop` succeeds when the e-stop took effect; other commands that
+    // leave the robot in a fault say so with their status.
     Ok(())
+}
+
+/// The daemon's refusal of `req` as a [`Failure`].
+fn refusal(req: &Request, reply: &Reply) -> Failure {
+    match &reply.error {
+        Some(e) => Failure::refused(req.name(), e),
+        None => Failure::new(
+            Exit::Refused,
+            "failed",
+            req.name(),
+            format!("{} refused without a reason", req.name()),
+        ),
+    }
 }
 
 /// Takes the lease, sends `req`, waits for a motion to end (Ctrl-C: `stop`),
@@ -207,26 +235,132 @@ fn run_leased(
     }
     let mut c = client.acquire_lease()?;
     let reply = c.call(req)?;
-    print_reply(&reply, json, out)?;
     if !reply.ok {
         c.release()?;
-        bail!("{} refused", req.name());
+        return Err(refusal(req, &reply).into());
     }
     let waited = if waits_for_motion(op) {
+        if json {
+            print_reply(&reply, json, out)?;
+        }
         wait_for_motion(&mut c, op, req.name(), &interrupted, json, out)
     } else {
+        print_reply(&reply, json, out)?;
         Ok(())
     };
     if let Some(why) = c.lost() {
-        bail!("the operator lease was lost ({why}); the robot finishes its step and stops");
+        return Err(Failure::new(
+            Exit::Incomplete,
+            "lease_lost",
+            req.name(),
+            format!(
+                "{}: the operator lease was lost ({why}); the robot finishes its step and stops",
+                req.name()
+            ),
+        )
+        .hint("check the link to the daemon; `octoctl reset-fault` clears the link-lost latch")
+        .into());
     }
     c.release()?;
     waited
 }
 
-/// Polls `status` until `op` has taken effect (see [`in_progress`]); on
-/// Ctrl-C sends `stop` and returns an error. Heartbeats run on the lease's
-/// own thread meanwhile.
+/// The mode a command leaves the robot in when it completes.
+fn final_mode(op: &Op) -> Option<&'static str> {
+    Some(match op {
+        Op::Stand | Op::Walk { .. } | Op::Turn { .. } => "standing",
+        Op::Sit | Op::Home => "home",
+        Op::Disable => "disabled",
+        _ => return None,
+    })
+}
+
+/// What the robot did with a motion command, from the statuses seen while
+/// it ran (see [`wait_for_motion`]).
+#[derive(Debug, Default)]
+struct Watched {
+    /// A snapshot showed the motion in progress.
+    seen_motion: bool,
+    /// A snapshot showed `motion: stop` (a stop request from any client).
+    seen_stop: bool,
+}
+
+/// The verdict on a command whose motion has ended, from its last status:
+/// `Ok` when it did what was asked, else the [`Failure`] saying why not.
+fn verdict(op: &Op, name: &str, s: &serde_json::Value, w: &Watched) -> Result<(), Failure> {
+    let mode = s["mode"].as_str().unwrap_or("?");
+    let fail =
+        |exit, code, msg: String| Err(Failure::new(exit, code, name, msg).with_status(s.clone()));
+    if !matches!(op, Op::Disable)
+        && let Some(f) = s["fault"].as_str()
+    {
+        return fail(
+            Exit::Fault,
+            "fault",
+            format!("{name} ended in mode {mode}: fault {f}"),
+        )
+        .map_err(|e| {
+            e.hint("`octoctl status` for details; `octoctl reset-fault` once the cause is gone")
+        });
+    }
+    if matches!(mode, "fault" | "estop") && !matches!(op, Op::Disable) {
+        return fail(Exit::Fault, "fault", format!("{name} ended in mode {mode}"));
+    }
+    let steps = s["steps_done"].as_u64().unwrap_or(0);
+    if let Some(h) = s["gait_halt"].as_str() {
+        let how = if mode == "halted" {
+            "halted"
+        } else {
+            "aborted"
+        };
+        let msg = match op {
+            Op::Walk { steps: asked, .. } => {
+                format!("{name} {how} by the gait after {steps} of {asked} steps: {h}")
+            }
+            _ => format!("{name} {how} by the gait: {h}"),
+        };
+        return fail(Exit::Incomplete, "incomplete", msg).map_err(|e| {
+            if how == "halted" {
+                e.hint("every foot holds; only `octoctl sit` is accepted from a halt")
+            } else {
+                e.hint("the robot stands on six legs")
+            }
+        });
+    }
+    if let Op::Walk { steps: asked, .. } = op
+        && steps < u64::from(*asked)
+    {
+        return fail(
+            Exit::Incomplete,
+            "incomplete",
+            format!(
+                "{name} stopped after {steps} of {asked} steps by a stop request (this or another client)"
+            ),
+        );
+    }
+    if w.seen_stop && matches!(op, Op::Turn { .. }) {
+        return fail(
+            Exit::Incomplete,
+            "incomplete",
+            format!("{name} stopped early by a stop request (this or another client)"),
+        );
+    }
+    if let Some(want) = final_mode(op)
+        && mode != want
+    {
+        return fail(
+            Exit::Incomplete,
+            "incomplete",
+            format!("{name} ended in mode {mode}, not {want}"),
+        );
+    }
+    Ok(())
+}
+
+/// Polls `status` until `op` has taken effect (see [`in_progress`]) and
+/// judges the result ([`verdict`]); on Ctrl-C sends `stop` and fails.
+/// Heartbeats run on the lease's own thread meanwhile. Progress is shown
+/// in place on a terminal, as lines (or NDJSON) when piped.
 fn wait_for_motion(
     c: &mut LeasedClient,
     op: &Op,
@@ -241,47 +375,236 @@ fn wait_for_motion(
     };
     let first = status(c)?;
     let c0 = first["cycle"].as_u64().unwrap_or(0);
-    let mut seen_motion = false;
-    let mut last_print = Instant::now();
+    let asked = match op {
+        Op::Walk { steps, .. } => Some(*steps),
+        _ => None,
+    };
+    let mut view = Live::new(json);
+    let mut watched = Watched::default();
     loop {
         if interrupted.load(Ordering::Relaxed) {
             let r = c.call(&Request::Stop)?;
-            print_reply(&r, json, out)?;
-            bail!("{name} interrupted: stop sent (the robot finishes its step and stands)");
+            view.finish();
+            if json {
+                print_reply(&r, json, out)?;
+            }
+            return Err(Failure::new(
+                Exit::Incomplete,
+                "interrupted",
+                name,
+                format!("{name} interrupted: stop sent (the robot finishes its step and stands)"),
+            )
+            .into());
         }
-        if let Some(why) = c.lost() {
-            bail!("{name}: the operator lease was lost: {why}");
+        if c.lost().is_some() {
+            view.finish();
+            // run_leased reports the lost lease.
+            return Ok(());
         }
         let s = status(c)?;
         let moving = in_progress(op, &s);
-        seen_motion |= moving;
+        watched.seen_motion |= moving;
+        watched.seen_stop |= s["motion"].as_str() == Some("stop");
         let mode = s["mode"].as_str().unwrap_or("?");
         // The command is in effect once a snapshot shows it in progress, or
         // well after it was accepted (500 cycles, 0.5 s of robot time).
-        let settled = seen_motion || s["cycle"].as_u64().unwrap_or(0) > c0 + 500;
+        let settled = watched.seen_motion || s["cycle"].as_u64().unwrap_or(0) > c0 + 500;
         // Disabling is also how a fault or an e-stop is left: the fault
         // stays latched (until reset-fault) while the drives switch off.
         let failed = !matches!(op, Op::Disable)
             && (!s["fault"].is_null() || matches!(mode, "fault" | "estop" | "halted"));
-        if failed {
+        if failed || (settled && !moving) {
+            view.finish();
             print_reply(&Reply::ok("status", Some(s.clone())), json, out)?;
-            bail!("{name} ended in mode {mode}");
+            return verdict(op, name, &s, &watched).map_err(Into::into);
         }
-        if settled && !moving {
-            print_reply(&Reply::ok("status", Some(s)), json, out)?;
+        view.progress(name, asked, &s, out)?;
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The live display of a motion or of `watch`: redrawn in place on a
+/// terminal (indicatif, on stderr), a line per change when piped, the
+/// status as NDJSON with `--json`.
+struct Live {
+    json: bool,
+    bar: Option<indicatif::ProgressBar>,
+    last: String,
+    /// Where the body was at the first progress update.
+    origin: Option<(f64, f64)>,
+}
+
+impl Live {
+    fn new(json: bool) -> Self {
+        use std::io::IsTerminal;
+        let tty = std::io::stdout().is_terminal() && std::io::stderr().is_terminal();
+        let bar = (tty && !json).then(|| {
+            let b = indicatif::ProgressBar::new_spinner();
+            b.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} {msg}")
+                    .expect("a valid template"),
+            );
+            b.enable_steady_tick(Duration::from_millis(200));
+            b
+        });
+        Live {
+            json,
+            bar,
+            last: String::new(),
+            origin: None,
+        }
+    }
+
+    /// `  distance … m`: how far the body has moved horizontally since the
+    /// first update (simulation ground truth only; empty on the robot).
+    fn distance(&mut self, s: &serde_json::Value) -> String {
+        let Some(p) = body_xz(s) else {
+            return String::new();
+        };
+        let o = *self.origin.get_or_insert(p);
+        format!("  distance {:.2} m", (p.0 - o.0).hypot(p.1 - o.1))
+    }
+
+    /// Shows a motion's progress (`asked`: the steps of a walk).
+    fn progress(
+        &mut self,
+        name: &str,
+        asked: Option<u32>,
+        s: &serde_json::Value,
+        out: &mut impl Write,
+    ) -> Result<()> {
+        let steps = match asked {
+            Some(n) => format!("steps {}/{n}", s["steps_done"]),
+            None => format!("steps {}", s["steps_done"]),
+        };
+        let line = format!(
+            "{name}: mode {}  {steps}{}{}",
+            s["mode"].as_str().unwrap_or("?"),
+            self.distance(s),
+            fault_text(s),
+        );
+        self.show(line, Some(legs_line(s)), s, "status", out)
+    }
+
+    /// Shows one message of a `watch` subscription.
+    fn watch(&mut self, r: &Reply, out: &mut impl Write) -> Result<()> {
+        let Some(s) = &r.data else {
+            return Ok(());
+        };
+        let line = format!(
+            "cycle {}  t {:.1} s  mode {}  motion {}  steps {}{}{}",
+            s["cycle"],
+            s["time_s"].as_f64().unwrap_or(0.0),
+            s["mode"].as_str().unwrap_or("?"),
+            s["motion"].as_str().unwrap_or("-"),
+            s["steps_done"],
+            body_text(s),
+            fault_text(s),
+        );
+        if self.json {
+            writeln!(out, "{}", serde_json::to_string(r)?)?;
+            out.flush()?;
             return Ok(());
         }
-        if !json && last_print.elapsed() > Duration::from_secs(2) {
-            last_print = Instant::now();
+        self.show_always(line, Some(legs_line(s)), out)
+    }
+
+    fn show(
+        &mut self,
+        line: String,
+        legs: Option<String>,
+        s: &serde_json::Value,
+        cmd: &str,
+        out: &mut impl Write,
+    ) -> Result<()> {
+        if line == self.last {
+            return Ok(());
+        }
+        self.last = line.clone();
+        if self.json {
             writeln!(
                 out,
-                "  {name}: mode {mode}, steps {} (Ctrl-C to stop)",
-                s["steps_done"]
+                "{}",
+                serde_json::to_string(&Reply::ok(cmd, Some(s.clone())))?
             )?;
             out.flush()?;
+            return Ok(());
         }
-        std::thread::sleep(Duration::from_millis(50));
+        self.show_always(line, legs, out)
     }
+
+    fn show_always(
+        &mut self,
+        line: String,
+        legs: Option<String>,
+        out: &mut impl Write,
+    ) -> Result<()> {
+        match &self.bar {
+            Some(b) => b.set_message(match legs {
+                Some(l) => format!("{line}\n  {l}"),
+                None => line,
+            }),
+            None => {
+                writeln!(out, "{line}")?;
+                out.flush()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+    }
+}
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
+/// `  legs 1 stance 2 swing …`: the gait phase per leg.
+fn legs_line(s: &serde_json::Value) -> String {
+    let legs = s["legs"].as_array().cloned().unwrap_or_default();
+    let parts: Vec<String> = legs
+        .iter()
+        .enumerate()
+        .map(|(i, l)| format!("{} {}", i + 1, l.as_str().unwrap_or("?")))
+        .collect();
+    format!("legs {}", parts.join("  "))
+}
+
+/// `  body x … z … m` (simulation ground truth), when the daemon has it.
+fn body_text(s: &serde_json::Value) -> String {
+    match s["body_position_m"].as_array() {
+        Some(p) if p.len() == 3 => format!(
+            "  body x {:.3} y {:.3} z {:.3} m",
+            p[0].as_f64().unwrap_or(0.0),
+            p[1].as_f64().unwrap_or(0.0),
+            p[2].as_f64().unwrap_or(0.0)
+        ),
+        _ => String::new(),
+    }
+}
+
+/// The body's horizontal position (x, z; simulation ground truth), when
+/// the daemon has it.
+fn body_xz(s: &serde_json::Value) -> Option<(f64, f64)> {
+    let p = s["body_position_m"].as_array()?;
+    Some((p.first()?.as_f64()?, p.get(2)?.as_f64()?))
+}
+
+fn fault_text(s: &serde_json::Value) -> String {
+    let mut t = String::new();
+    if let Some(f) = s["fault"].as_str() {
+        t.push_str(&format!("  fault {f}"));
+    }
+    if let Some(h) = s["gait_halt"].as_str() {
+        t.push_str(&format!("  gait stopped: {h}"));
+    }
+    t
 }
 
 fn print_reply(r: &Reply, json: bool, out: &mut impl Write) -> Result<()> {
@@ -290,7 +613,13 @@ fn print_reply(r: &Reply, json: bool, out: &mut impl Write) -> Result<()> {
         return Ok(());
     }
     if let Some(e) = &r.error {
-        writeln!(out, "error ({:?}): {}", e.code, e.message)?;
+        writeln!(
+            out,
+            "{} refused: {} [{}]",
+            r.cmd,
+            e.message,
+            crate::outcome::snake(e.code)
+        )?;
         return Ok(());
     }
     match &r.data {
@@ -338,4 +667,97 @@ fn print_reply(r: &Reply, json: bool, out: &mut impl Write) -> Result<()> {
         Some(d) => writeln!(out, "{}: {}", r.cmd, serde_json::to_string_pretty(d)?)?,
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn walk(steps: u32) -> Op {
+        Op::Walk {
+            steps,
+            stride: None,
+            heading: 0.0,
+        }
+    }
+
+    fn status(
+        mode: &str,
+        steps: u32,
+        fault: Option<&str>,
+        halt: Option<&str>,
+    ) -> serde_json::Value {
+        json!({"mode": mode, "steps_done": steps, "fault": fault, "gait_halt": halt, "motion": null})
+    }
+
+    fn exit(op: &Op, s: &serde_json::Value, w: &Watched) -> Option<(Exit, String)> {
+        verdict(op, op.name(), s, w)
+            .err()
+            .map(|f| (f.exit, f.message))
+    }
+
+    /// Each way a motion can end maps to its exit status and a message
+    /// that says what happened (the daemon's statuses as the daemon
+    /// writes them; the stop and e-stop cases run end to end in
+    /// tests/cli.rs).
+    #[test]
+    fn verdicts_of_finished_motions() {
+        let w = Watched::default();
+        assert!(exit(&walk(4), &status("standing", 4, None, None), &w).is_none());
+        let (e, m) = exit(
+            &walk(4),
+            &status("standing", 2, None, Some("obstacle too high (leg 3)")),
+            &w,
+        )
+        .unwrap();
+        assert_eq!(e, Exit::Incomplete);
+        assert!(
+            m.contains("aborted by the gait after 2 of 4 steps: obstacle too high"),
+            "{m}"
+        );
+        let (e, m) = exit(
+            &walk(4),
+            &status("halted", 1, None, Some("non-finite input (leg 2)")),
+            &w,
+        )
+        .unwrap();
+        assert_eq!(e, Exit::Incomplete);
+        assert!(m.contains("halted by the gait"), "{m}");
+        let (e, m) = exit(&walk(4), &status("standing", 3, None, None), &w).unwrap();
+        assert_eq!(e, Exit::Incomplete);
+        assert!(m.contains("stopped after 3 of 4 steps"), "{m}");
+        let (e, m) = exit(&walk(4), &status("fault", 1, Some("drive_fault"), None), &w).unwrap();
+        assert_eq!(e, Exit::Fault);
+        assert!(m.contains("fault drive_fault"), "{m}");
+        let turn = Op::Turn { angle: 30.0 };
+        assert!(exit(&turn, &status("standing", 2, None, None), &w).is_none());
+        let stopped = Watched {
+            seen_motion: true,
+            seen_stop: true,
+        };
+        assert_eq!(
+            exit(&turn, &status("standing", 1, None, None), &stopped)
+                .unwrap()
+                .0,
+            Exit::Incomplete
+        );
+        // Stand must end standing, sit at home.
+        assert!(exit(&Op::Stand, &status("standing", 0, None, None), &w).is_none());
+        assert_eq!(
+            exit(&Op::Sit, &status("standing", 0, None, None), &w)
+                .unwrap()
+                .0,
+            Exit::Incomplete
+        );
+        // Disabling leaves an e-stop latched: that is done, not a fault.
+        assert!(
+            exit(
+                &Op::Disable,
+                &status("disabled", 0, Some("estop"), None),
+                &w
+            )
+            .is_none()
+        );
+    }
 }

@@ -256,17 +256,186 @@ fn bad_commands_are_refused_with_a_reason_and_move_nothing() {
     ok(&d, &["sit"]);
 }
 
-/// Without a daemon: the error names the socket it tried.
+/// Without a daemon: exit 3, one line naming the socket it tried and a
+/// hint, no backtrace even when one is asked for; with `--json` the same
+/// as a JSON object on stdout.
 #[test]
-fn no_daemon_is_an_error_naming_the_socket() {
+fn no_daemon_is_exit_3_naming_the_socket() {
     let missing = Path::new("/nonexistent/octopus/none.sock");
-    let o = octoctl(&["--socket", missing.to_str().unwrap(), "status"]);
-    assert_eq!(o.status.code(), Some(1));
+    let o = Command::new(env!("CARGO_BIN_EXE_octoctl"))
+        .args(["--socket", missing.to_str().unwrap(), "status"])
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let err = stderr(&o);
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 2, "one error line and one hint: {err}");
     assert!(
-        stderr(&o).contains("/nonexistent/octopus/none.sock"),
-        "{}",
-        stderr(&o)
+        lines[0].starts_with("octoctl: cannot connect")
+            && lines[0].contains("/nonexistent/octopus/none.sock"),
+        "{err}"
     );
+    assert!(lines[1].contains("hint:"), "{err}");
+    assert!(
+        !err.contains("Backtrace") && !err.contains("Error:"),
+        "{err}"
+    );
+    assert!(stdout(&o).is_empty());
+    let o = octoctl(&["--socket", missing.to_str().unwrap(), "--json", "stand"]);
+    assert_eq!(o.status.code(), Some(3));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["ok"], false);
+    assert_eq!(v["error"]["code"], "unreachable");
+    assert_eq!(v["exit"], 3);
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("none.sock")
+    );
+}
+
+/// A refusal is one line naming the command and the daemon's reason (no
+/// Rust enum names, no second "Error:" line); with `--json` the daemon's
+/// error code.
+#[test]
+fn a_refusal_is_one_line_with_the_reason_and_exit_1() {
+    let d = Daemon::start("refusal");
+    // Not enabled: stand is refused by the daemon (wrong_state).
+    let o = d.octoctl(&["stand"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.starts_with("octoctl: stand refused: "), "{err}");
+    assert!(
+        !err.contains("WrongState") && !err.contains("Error:"),
+        "{err}"
+    );
+    assert!(err.lines().count() <= 2, "{err}");
+    let o = d.octoctl(&["--json", "stand"]);
+    assert_eq!(o.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["error"]["code"], "wrong_state", "{v}");
+    assert_eq!(v["cmd"], "stand");
+    // A usage error with --json is a JSON object too (exit 2).
+    let o = d.octoctl(&["--json", "walk"]);
+    assert_eq!(o.status.code(), Some(2));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["error"]["code"], "usage", "{v}");
+}
+
+/// Starts `octoctl args…` against `d` without waiting for it.
+fn spawn(d: &Daemon, args: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_octoctl"))
+        .arg("--socket")
+        .arg(&d.socket)
+        .args(args)
+        .env_remove("OCTOPUS_SOCKET")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits (bounded) until the daemon's status satisfies `f`.
+fn wait_until(d: &Daemon, what: &str, f: impl Fn(&serde_json::Value) -> bool) {
+    let t0 = Instant::now();
+    loop {
+        let s = d.status();
+        if f(&s) {
+            return;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "never {what}: {s}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A walk that another client stops exits 4 (incomplete) saying how many
+/// of the steps were done; one that another client e-stops exits 5
+/// (fault). Piped, the progress is plain lines, each different from the
+/// one before (no repeated lines).
+#[test]
+fn a_walk_stopped_or_estopped_by_another_client_is_not_done() {
+    let d = Daemon::start("interrupted");
+    ok(&d, &["enable"]);
+    ok(&d, &["stand"]);
+    let child = spawn(&d, &["walk", "40", "--stride", "0.1"]);
+    wait_until(&d, "walking", |s| s["steps_done"].as_u64() >= Some(1));
+    // Another client (no lease needed to stop) stops the walk.
+    let r = Client::connect(&d.socket)
+        .unwrap()
+        .call(&Request::Stop)
+        .unwrap();
+    assert!(r.ok, "{r:?}");
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(4), "{}{}", stdout(&o), stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("walk stopped after") && err.contains("of 40 steps"),
+        "{err}"
+    );
+    // The steps the daemon counted are the ones the message gives.
+    let done = d.status()["steps_done"].as_u64().unwrap();
+    assert!(
+        err.contains(&format!("after {done} of 40")),
+        "{err} vs {done}"
+    );
+    let out = stdout(&o);
+    let lines: Vec<&str> = out.lines().collect();
+    assert!(
+        lines.windows(2).all(|w| w[0] != w[1]),
+        "repeated lines: {out}"
+    );
+    assert!(
+        lines.iter().any(|l| l.starts_with("walk: mode walking")),
+        "{out}"
+    );
+
+    let child = spawn(&d, &["walk", "40", "--stride", "0.1"]);
+    wait_until(&d, "walking again", |s| s["motion"] == "walk");
+    let r = Client::connect(&d.socket)
+        .unwrap()
+        .call(&Request::Estop)
+        .unwrap();
+    assert!(r.ok, "{r:?}");
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(5), "{}{}", stdout(&o), stderr(&o));
+    assert!(stderr(&o).contains("mode estop"), "{}", stderr(&o));
+    ok(&d, &["disable"]);
+}
+
+/// `octoctl --help` lists the exit statuses; `completions` prints a script
+/// for each shell that names the subcommands.
+#[test]
+fn help_lists_exit_codes_and_completions_are_generated() {
+    let o = octoctl(&["--help"]);
+    assert!(o.status.success());
+    let help = stdout(&o);
+    for code in [
+        "0  done",
+        "1  refused",
+        "2  usage",
+        "3  unreachable",
+        "4  incomplete",
+        "5  fault",
+    ] {
+        assert!(help.contains(code), "{code}: {help}");
+    }
+    for shell in ["bash", "zsh", "fish"] {
+        let o = octoctl(&["completions", shell]);
+        assert!(o.status.success(), "{shell}: {}", stderr(&o));
+        let script = stdout(&o);
+        for sub in ["walk", "reset-fault", "kin", "report"] {
+            assert!(script.contains(sub), "{shell} completion lacks {sub}");
+        }
+    }
+    // bash must accept the script.
+    let o = octoctl(&["completions", "bash"]);
+    let check = Command::new("bash")
+        .args(["-n", "-c", &stdout(&o)])
+        .output()
+        .unwrap();
+    assert!(check.status.success(), "{}", stderr(&check));
 }
 
 /// The numbers in parentheses after `label` on its line: `(x, y, z)`.
@@ -312,4 +481,122 @@ fn kin_fk_then_ik_round_trips_the_lengths() {
     let bad = octoctl(&["kin", "fk", "--leg", "7", "0.8", "0.8", "0.8"]);
     assert_eq!(bad.status.code(), Some(1));
     assert!(stderr(&bad).contains('7'), "{}", stderr(&bad));
+    let bad = octoctl(&["--json", "kin", "fk", "--leg", "7", "0.8", "0.8", "0.8"]);
+    assert_eq!(bad.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_str(stdout(&bad).trim()).unwrap();
+    assert_eq!(v["error"]["code"], "unknown_leg", "{v}");
+    let bad = octoctl(&["--json", "kin", "ik", "--leg", "1", "-0.3", "-3.0", "-0.65"]);
+    assert_eq!(bad.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_str(stdout(&bad).trim()).unwrap();
+    assert_eq!(v["error"]["code"], "no_solution", "{v}");
+}
+
+/// `octoctl --json kin …`: one object with the keys.
+fn kin_json(args: &[&str]) -> serde_json::Value {
+    let mut full = vec!["--json", "kin"];
+    full.extend_from_slice(args);
+    let o = octoctl(&full);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    let text = stdout(&o);
+    assert_eq!(text.lines().count(), 1, "one object: {text}");
+    serde_json::from_str(text.trim()).unwrap()
+}
+
+fn f3(v: &serde_json::Value) -> [f64; 3] {
+    [0, 1, 2].map(|i| v[i].as_f64().unwrap())
+}
+
+fn m3(v: &serde_json::Value) -> [[f64; 3]; 3] {
+    [0, 1, 2].map(|r| f3(&v[r]))
+}
+
+/// `kin --json` at full precision, checked against the kinematics crate:
+/// IK's lengths fed back through the crate's FK give the foot to 1e-9 m
+/// (not the 1 µm the text output allows), `fk --json` of those lengths
+/// prints the same foot, and the velocity Jacobian matches central finite
+/// differences of the crate's IK; the force Jacobian is what virtual work
+/// gives from it.
+#[test]
+fn kin_json_is_full_precision_and_matches_the_kinematics() {
+    use octopus_kinematics::Vec3;
+    let robot = octopus_robot::RobotDescription::octopus3();
+    let body = robot.body_kinematics();
+    for (leg, foot) in [(1usize, [-0.3, -0.85, -0.65]), (5, [0.42, -0.9, 0.1])] {
+        let fs = foot.map(|x| x.to_string());
+        let ik = kin_json(&["ik", "--leg", &leg.to_string(), &fs[0], &fs[1], &fs[2]]);
+        for key in [
+            "leg",
+            "frame",
+            "lengths_m",
+            "foot_leg_m",
+            "foot_body_m",
+            "u1_angles_deg",
+            "velocity_jacobian",
+            "force_jacobian",
+        ] {
+            assert!(!ik[key].is_null(), "no {key}: {ik}");
+        }
+        assert_eq!(ik["leg"], leg as u64);
+        assert_eq!(ik["frame"], "body");
+        assert_eq!(f3(&ik["foot_body_m"]), foot, "the foot asked for, exactly");
+        let l = f3(&ik["lengths_m"]);
+        let i = leg - 1;
+        let fk = body
+            .leg(i)
+            .forward(&Vec3::new(l[0], l[1], l[2]), None)
+            .unwrap();
+        let back = body.mounting(i).to_body(&fk.foot_m);
+        for k in 0..3 {
+            assert!(
+                (back[k] - foot[k]).abs() < 1e-9,
+                "leg {leg}: {back:?} vs {foot:?}"
+            );
+        }
+        // The printed lengths are the crate's own, bit for bit.
+        let p_leg = body
+            .mounting(i)
+            .to_leg(&Vec3::new(foot[0], foot[1], foot[2]));
+        let sol = body.leg(i).inverse(&p_leg).unwrap();
+        assert_eq!(l, [sol.lengths_m.x, sol.lengths_m.y, sol.lengths_m.z]);
+        // fk --json of the printed lengths: the same keys, the same foot.
+        let ls = l.map(|x| x.to_string());
+        let fkj = kin_json(&["fk", "--leg", &leg.to_string(), &ls[0], &ls[1], &ls[2]]);
+        for k in 0..3 {
+            assert!((f3(&fkj["foot_body_m"])[k] - foot[k]).abs() < 1e-9, "{fkj}");
+        }
+        assert_eq!(f3(&fkj["lengths_m"]), l);
+        // Velocity Jacobian dl/dp (leg frame) against central differences.
+        let jv = m3(&ik["velocity_jacobian"]);
+        let h = 1e-6;
+        for c in 0..3 {
+            let mut a = p_leg;
+            let mut b = p_leg;
+            a[c] += h;
+            b[c] -= h;
+            let la = body.leg(i).inverse(&a).unwrap().lengths_m;
+            let lb = body.leg(i).inverse(&b).unwrap().lengths_m;
+            for r in 0..3 {
+                let fd = (la[r] - lb[r]) / (2.0 * h);
+                assert!(
+                    (jv[r][c] - fd).abs() < 1e-6,
+                    "J[{r}][{c}] {} vs {fd}",
+                    jv[r][c]
+                );
+            }
+        }
+        // Force Jacobian in docs/kinematics.md's convention (F on the
+        // foot, f_act > 0 pushing): virtual work F · v = −f_act · l̇ for
+        // every v gives F = −(dl/dp)ᵀ f_act.
+        let jf = m3(&ik["force_jacobian"]);
+        for r in 0..3 {
+            for c in 0..3 {
+                assert!(
+                    (jf[r][c] + jv[c][r]).abs() < 1e-12,
+                    "Jf[{r}][{c}] {} vs −Jv[{c}][{r}] {}",
+                    jf[r][c],
+                    jv[c][r]
+                );
+            }
+        }
+    }
 }

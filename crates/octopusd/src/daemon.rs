@@ -5,7 +5,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use octopus_estimation::EstimationConfig;
@@ -367,28 +367,42 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
             .spawn(move || bridge::run(ports, cmd_rx, s))?
     };
     let notifier = Notifier::from_env();
-    notifier.notify("READY=1");
+    notifier.ready();
     eprintln!(
         "octopusd: running; socket {}, log {}",
         opts.socket.display(),
         log_path.display()
     );
-    // Watchdog: pet systemd only while the loop keeps cycling.
+    // Watchdog: pet systemd only while the loop keeps cycling. The stop
+    // flag is looked at every 10 ms, so that STOPPING=1 goes out as the
+    // safe shutdown starts (SIGTERM), with how long it may take.
     let interval = Notifier::watchdog_interval().map(|d| d / 2);
     let mut last_cycles = 0;
+    let mut last_pet = Instant::now();
+    let mut stopping_sent = false;
+    let budget = Duration::from_secs_f64(opts.shutdown_timeout_s + 10.0);
     while !loop_handle.is_finished() {
-        std::thread::sleep(
-            interval
-                .unwrap_or(Duration::from_millis(100))
-                .min(Duration::from_millis(100)),
-        );
-        let c = stats.snapshot().cycles;
-        if interval.is_some() && c > last_cycles {
-            notifier.notify("WATCHDOG=1");
+        if !stopping_sent && stop.load(Ordering::Relaxed) {
+            notifier.stopping(Some(budget));
+            stopping_sent = true;
         }
-        last_cycles = c;
+        std::thread::sleep(Duration::from_millis(10));
+        if let Some(iv) = interval
+            && last_pet.elapsed() >= iv.min(Duration::from_millis(100))
+        {
+            let c = stats.snapshot().cycles;
+            if c > last_cycles {
+                notifier.watchdog();
+            }
+            last_cycles = c;
+            last_pet = Instant::now();
+        }
     }
-    notifier.notify("STOPPING=1");
+    if !stopping_sent {
+        // The loop ended on its own (a fatal bus error), or the stop came
+        // within the last 10 ms.
+        notifier.stopping(stop.load(Ordering::Relaxed).then_some(budget));
+    }
     let end = loop_handle
         .join()
         .map_err(|_| anyhow::anyhow!("the control loop panicked"))?;

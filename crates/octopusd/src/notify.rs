@@ -1,66 +1,64 @@
-//! systemd `Type=notify` readiness and watchdog messages (sd_notify protocol:
-//! one datagram to `$NOTIFY_SOCKET`). Without the variable it does nothing.
+//! systemd `Type=notify` readiness, watchdog and stopping messages, through
+//! the sd-notify crate (the sd_notify protocol: one datagram to
+//! `$NOTIFY_SOCKET`). Without the variable every call does nothing.
 
-use std::os::unix::net::UnixDatagram;
+use std::time::Duration;
 
-/// A handle on the notification socket, if systemd gave one.
+use sd_notify::NotifyState;
+
+/// Sends the daemon's state changes to systemd, if systemd asked for them.
 pub struct Notifier {
-    socket: Option<(UnixDatagram, String)>,
+    enabled: bool,
 }
 
 impl Notifier {
-    /// Reads `$NOTIFY_SOCKET` (a path, or `@name` for the abstract namespace).
+    /// Whether `$NOTIFY_SOCKET` is set (the service manager listens).
     pub fn from_env() -> Self {
-        let socket = std::env::var("NOTIFY_SOCKET")
-            .ok()
-            .filter(|s| !s.is_empty())
-            .and_then(|path| UnixDatagram::unbound().ok().map(|s| (s, path)));
-        Notifier { socket }
-    }
-
-    /// Sends `state` (e.g. `READY=1`, `WATCHDOG=1`, `STOPPING=1`); errors are ignored
-    /// because systemd not listening must not stop the robot.
-    pub fn notify(&self, state: &str) {
-        let Some((sock, path)) = &self.socket else {
-            return;
-        };
-        if let Some(name) = path.strip_prefix('@') {
-            use std::os::linux::net::SocketAddrExt;
-            if let Ok(addr) = std::os::unix::net::SocketAddr::from_abstract_name(name.as_bytes()) {
-                let _ = sock.send_to_addr(state.as_bytes(), &addr);
-            }
-        } else {
-            let _ = sock.send_to(state.as_bytes(), path);
+        Notifier {
+            enabled: std::env::var_os("NOTIFY_SOCKET").is_some_and(|s| !s.is_empty()),
         }
     }
 
-    /// The watchdog interval systemd asked for (`$WATCHDOG_USEC`), if any.
-    pub fn watchdog_interval() -> Option<std::time::Duration> {
-        std::env::var("WATCHDOG_USEC")
-            .ok()
-            .and_then(|v| v.parse::<u64>().ok())
-            .filter(|&us| us > 0)
-            .map(std::time::Duration::from_micros)
+    fn send(&self, state: &[NotifyState]) {
+        if self.enabled {
+            // Errors are ignored: systemd not listening must not stop the robot.
+            let _ = sd_notify::notify(false, state);
+        }
     }
-}
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+    /// `READY=1`: the drives are reachable and the loop runs.
+    pub fn ready(&self) {
+        self.send(&[NotifyState::Ready]);
+    }
 
-    #[test]
-    fn ready_reaches_a_listening_socket() {
-        let dir = std::env::temp_dir().join(format!("octopusd-notify-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("notify.sock");
-        let listener = UnixDatagram::bind(&path).unwrap();
-        let n = Notifier {
-            socket: Some((UnixDatagram::unbound().unwrap(), path.display().to_string())),
-        };
-        n.notify("READY=1");
-        let mut buf = [0u8; 64];
-        let len = listener.recv(&mut buf).unwrap();
-        assert_eq!(&buf[..len], b"READY=1");
-        std::fs::remove_dir_all(&dir).ok();
+    /// `WATCHDOG=1`: the loop is still cycling.
+    pub fn watchdog(&self) {
+        self.send(&[NotifyState::Watchdog]);
+    }
+
+    /// `STOPPING=1` and a status line: the safe shutdown has begun. With
+    /// `budget`, also `EXTEND_TIMEOUT_USEC` so that the service manager
+    /// waits for the whole shutdown budget whatever `TimeoutStopSec` says.
+    pub fn stopping(&self, budget: Option<Duration>) {
+        let usec = budget.map(|b| u32::try_from(b.as_micros()).unwrap_or(u32::MAX));
+        let status =
+            NotifyState::Status("stopping: finishing the motion, then disabling the drives");
+        match usec {
+            Some(u) => self.send(&[
+                NotifyState::Stopping,
+                status,
+                NotifyState::ExtendTimeoutUsec(u),
+            ]),
+            None => self.send(&[NotifyState::Stopping, status]),
+        }
+    }
+
+    /// The watchdog interval systemd asked for (`$WATCHDOG_USEC`, for this
+    /// process), if any.
+    pub fn watchdog_interval() -> Option<Duration> {
+        let mut usec = 0u64;
+        sd_notify::watchdog_enabled(false, &mut usec)
+            .then(|| Duration::from_micros(usec))
+            .filter(|d| !d.is_zero())
     }
 }
