@@ -133,3 +133,79 @@ fn usage_error(e: clap::Error) -> ExitCode {
     }
     ExitCode::from(Exit::Usage as u8)
 }
+
+#[cfg(test)]
+mod tests {
+    //! The documentation matches the code: every flag of `octoctl` appears
+    //! in the docs.
+
+    use super::*;
+
+    /// README.md, docs/*.md and the crates' README.md files, as one text.
+    fn docs() -> String {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let mut files = vec![root.join("README.md")];
+        for dir in [root.join("docs"), root.join("crates")] {
+            for e in std::fs::read_dir(&dir).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "md") {
+                    files.push(p.clone());
+                }
+                if p.join("README.md").is_file() {
+                    files.push(p.join("README.md"));
+                }
+            }
+        }
+        files
+            .iter()
+            .map(|f| std::fs::read_to_string(f).unwrap())
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    /// Every long flag of `cmd` and its subcommands, with the command path.
+    fn flags(cmd: &clap::Command, path: &str, out: &mut Vec<(String, String)>) {
+        for a in cmd.get_arguments() {
+            if let Some(l) = a.get_long()
+                && !matches!(l, "help" | "version")
+            {
+                out.push((path.to_string(), format!("--{l}")));
+            }
+        }
+        for s in cmd.get_subcommands() {
+            out.push((path.to_string(), s.get_name().to_string()));
+            flags(s, &format!("{path} {}", s.get_name()), out);
+        }
+    }
+
+    /// Every flag and every subcommand name appears as `--flag` (not as
+    /// part of a longer flag) or `octoctl … name` in the docs.
+    #[test]
+    fn every_flag_and_command_is_documented() {
+        let docs = docs();
+        let mut all = Vec::new();
+        flags(&Cli::command(), "octoctl", &mut all);
+        assert!(all.len() > 25, "{all:?}");
+        let missing: Vec<_> = all
+            .iter()
+            .filter(|(path, f)| {
+                if f.starts_with("--") {
+                    !docs.match_indices(f.as_str()).any(|(i, _)| {
+                        let next = docs[i + f.len()..].chars().next();
+                        !next.is_some_and(|c| c.is_alphanumeric() || c == '-' || c == '_')
+                    })
+                } else {
+                    // A subcommand: `octoctl [flags] … name` on one line.
+                    let parent = path.rsplit(' ').next().unwrap_or("octoctl");
+                    !docs.lines().any(|l| {
+                        l.contains("octoctl")
+                            && (parent == "octoctl" || l.contains(parent))
+                            && l.split(|c: char| !(c.is_alphanumeric() || c == '-'))
+                                .any(|w| w == f)
+                    })
+                }
+            })
+            .collect();
+        assert!(missing.is_empty(), "not in the docs: {missing:?}");
+    }
+}

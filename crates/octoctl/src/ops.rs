@@ -72,12 +72,25 @@ pub enum Op {
     ResetFault,
     /// Capture the force estimator's bias (robot at rest).
     Calibrate,
+    /// The daemon's configuration.
+    Config {
+        #[command(subcommand)]
+        action: ConfigAction,
+    },
     /// Live view of the daemon's state (Ctrl-C to end).
     Watch {
         /// Cycles between updates.
         #[arg(long, default_value_t = 100)]
         every: u32,
     },
+}
+
+/// `octoctl config …`.
+#[derive(Debug, Clone, Copy, Subcommand)]
+pub enum ConfigAction {
+    /// Print the daemon's effective configuration (robot, estimation,
+    /// gait, safety, backend, daemon settings: files merged with defaults).
+    Show,
 }
 
 impl Op {
@@ -112,6 +125,7 @@ impl Op {
             Op::Estop => Request::Estop,
             Op::ResetFault => Request::ResetFault,
             Op::Calibrate => Request::Calibrate,
+            Op::Config { .. } => Request::Config,
             Op::Watch { every } => Request::Subscribe {
                 every_cycles: every,
             },
@@ -664,6 +678,7 @@ fn print_reply(r: &Reply, json: bool, out: &mut impl Write) -> Result<()> {
                 )?;
             }
         }
+        Some(d) if r.cmd == "config" => writeln!(out, "{}", serde_json::to_string_pretty(d)?)?,
         Some(d) => writeln!(out, "{}: {}", r.cmd, serde_json::to_string_pretty(d)?)?,
     }
     Ok(())

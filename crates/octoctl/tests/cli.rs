@@ -404,6 +404,39 @@ fn a_walk_stopped_or_estopped_by_another_client_is_not_done() {
     ok(&d, &["disable"]);
 }
 
+/// `octoctl config show` prints what the daemon runs with: the gait,
+/// estimator and safety values equal the daemon's defaults as the library
+/// computes them (this daemon was started without files).
+#[test]
+fn config_show_prints_the_effective_configuration() {
+    let d = Daemon::start("config");
+    let v: serde_json::Value =
+        serde_json::from_str(ok(&d, &["--json", "config", "show"]).trim()).unwrap();
+    assert_eq!(v["ok"], true, "{v}");
+    let c = &v["data"];
+    let robot = octopus_robot::RobotDescription::octopus3();
+    assert_eq!(
+        c["gait"],
+        serde_json::to_value(octopusd::daemon::gait_config(None).unwrap()).unwrap()
+    );
+    assert_eq!(
+        c["estimation"],
+        serde_json::to_value(octopusd::daemon::estimation_config(None).unwrap()).unwrap()
+    );
+    assert_eq!(
+        c["safety"],
+        serde_json::to_value(octopus_safety::SafetyConfig::for_robot(&robot)).unwrap()
+    );
+    assert_eq!(c["robot"]["name"], robot.name.as_str());
+    assert_eq!(c["backend"]["kind"], "sim");
+    assert_eq!(c["backend"]["scenario"], "flat");
+    assert_eq!(c["daemon"]["lease_timeout_s"], 5.0);
+    // The human form is the same JSON, pretty-printed.
+    let text = ok(&d, &["config", "show"]);
+    let again: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(&again, c);
+}
+
 /// `octoctl --help` lists the exit statuses; `completions` prints a script
 /// for each shell that names the subcommands.
 #[test]

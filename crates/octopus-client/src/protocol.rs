@@ -13,6 +13,9 @@ pub enum Request {
     Status,
     /// Loop statistics (wake-up latency, compute time, overruns).
     Stats,
+    /// The daemon's effective configuration: the robot, estimator, gait,
+    /// safety and backend settings it runs with (files and defaults merged).
+    Config,
     /// Enable the drives (CiA 402 to operation enabled), holding position.
     Enable,
     /// Disable the drives (only when sitting or at home).
@@ -117,6 +120,7 @@ impl Request {
         match self {
             Request::Status => "status",
             Request::Stats => "stats",
+            Request::Config => "config",
             Request::Enable => "enable",
             Request::Disable => "disable",
             Request::Home => "home",
@@ -161,6 +165,7 @@ impl Request {
     pub const NAMES: &'static [&'static str] = &[
         "status",
         "stats",
+        "config",
         "enable",
         "disable",
         "home",

@@ -154,6 +154,132 @@ pub fn safety_config(
     })
 }
 
+/// The daemon's effective configuration as JSON (what `octoctl config
+/// show` prints): every estimator, gait and safety value in force (files
+/// merged with the defaults), the robot and backend it runs, and the
+/// daemon's own settings.
+pub fn config_json(
+    opts: &DaemonOptions,
+    robot: &RobotDescription,
+    estimation: &EstimationConfig,
+    gait: &GaitConfig,
+    safety: &octopus_safety::SafetyConfig,
+    backend: serde_json::Value,
+) -> serde_json::Value {
+    let path = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
+    serde_json::json!({
+        "robot": {
+            "name": robot.name,
+            "source": robot.source.display().to_string(),
+            "legs": robot.legs.iter().map(|l| l.name.clone()).collect::<Vec<_>>(),
+        },
+        "estimation": estimation,
+        "estimation_file": path(&opts.estimation),
+        "gait": gait,
+        "gait_file": path(&opts.gait),
+        "safety": safety,
+        "safety_file": path(&opts.safety),
+        "backend": backend,
+        "daemon": {
+            "log_dir": opts.log_dir.display().to_string(),
+            "socket": opts.socket.display().to_string(),
+            "tcp": opts.tcp.map(|a| a.to_string()),
+            "authentication": opts.auth_token_file.is_some(),
+            "lease_timeout_s": opts.lease_timeout_s,
+            "rt_priority": opts.rt.fifo_priority,
+            "cpu": opts.rt.cpu,
+            "lock_memory": opts.rt.lock_memory,
+            "fast": opts.fast,
+            "shutdown_timeout_s": opts.shutdown_timeout_s,
+            "calibration": opts
+                .calibration
+                .clone()
+                .unwrap_or_else(|| opts.log_dir.join("calibration.toml"))
+                .display()
+                .to_string(),
+            "overrun_budget": opts.overrun_budget,
+        },
+    })
+}
+
+/// The scenario of a simulated run: a built-in name or a TOML file.
+fn load_scenario(scenario: &str) -> Result<Scenario> {
+    Ok(
+        if Path::new(scenario).exists() || scenario.ends_with(".toml") {
+            Scenario::load(Path::new(scenario))?
+        } else {
+            Scenario::builtin(scenario)?
+        },
+    )
+}
+
+/// `octopusd check-config`: loads and validates every file `opts` names
+/// (robot, estimator, gait, safety, scenario or EtherCAT configuration,
+/// the key file, a calibration file if present) exactly as the daemon
+/// would at start-up, without opening a socket, a log or the bus; the
+/// effective configuration when everything is valid.
+pub fn check_config(opts: &DaemonOptions) -> Result<serde_json::Value> {
+    if let Some(f) = &opts.auth_token_file {
+        load_token(f)?;
+    }
+    let robot = match &opts.config {
+        Some(p) => RobotDescription::load(p)?,
+        None => RobotDescription::octopus3(),
+    };
+    let est_cfg = estimation_config(opts.estimation.as_deref())?;
+    let gait_cfg = gait_config(opts.gait.as_deref())?;
+    let safety_cfg = safety_config(opts.safety.as_deref(), &robot)?;
+    let (backend, dt) = match &opts.backend {
+        BackendChoice::Sim { scenario } => {
+            let sc = load_scenario(scenario)?;
+            (
+                serde_json::json!({"kind": "sim", "scenario": sc.name}),
+                0.001,
+            )
+        }
+        BackendChoice::Ethercat { interface, config } => {
+            let cfg = match config {
+                Some(p) => octopus_ethercat::EthercatConfig::load(p)?,
+                None => octopus_ethercat::EthercatConfig::default(),
+            };
+            (
+                serde_json::json!({
+                    "kind": "ethercat",
+                    "interface": interface,
+                    "config_file": config.as_ref().map(|p| p.display().to_string()),
+                }),
+                cfg.cycle_period_s,
+            )
+        }
+    };
+    let mut controller =
+        Controller::with_safety(&robot, &est_cfg, gait_cfg.clone(), safety_cfg, dt)?;
+    let cal_path = opts
+        .calibration
+        .clone()
+        .unwrap_or_else(|| opts.log_dir.join("calibration.toml"));
+    if cal_path.exists() {
+        let text = std::fs::read_to_string(&cal_path)
+            .with_context(|| format!("{}: cannot read", cal_path.display()))?;
+        let cal = octopus_estimation::Calibration::from_toml_str(&text, &cal_path)?;
+        controller.apply_calibration(cal).with_context(|| {
+            format!(
+                "{}: this calibration belongs to another robot description or estimator \
+                 configuration",
+                cal_path.display()
+            )
+        })?;
+    }
+    Ok(config_json(
+        opts,
+        &robot,
+        &est_cfg,
+        &gait_cfg,
+        &safety_cfg,
+        backend,
+    ))
+}
+
 /// UTC `YYYYMMDD-HHMMSS` for log names (civil-from-days, no time-zone database).
 pub fn utc_stamp() -> String {
     let secs = std::time::SystemTime::now()
@@ -206,11 +332,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
     metadata.insert("started_utc".to_string(), utc_stamp());
     let (backend, pacing) = match &opts.backend {
         BackendChoice::Sim { scenario } => {
-            let sc = if Path::new(scenario).exists() || scenario.ends_with(".toml") {
-                Scenario::load(Path::new(scenario))?
-            } else {
-                Scenario::builtin(scenario)?
-            };
+            let sc = load_scenario(scenario)?;
             metadata.insert("backend".to_string(), "sim".to_string());
             metadata.insert("scenario".to_string(), sc.name.clone());
             let sim = SimRobot::new(&robot, &sc)?;
@@ -243,6 +365,26 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         }
     };
     let dt = backend.cycle_period_s();
+    let config = config_json(
+        opts,
+        &robot,
+        &est_cfg,
+        &gait_cfg,
+        &safety_cfg,
+        match &opts.backend {
+            BackendChoice::Sim { .. } => serde_json::json!({
+                "kind": "sim",
+                "scenario": metadata.get("scenario"),
+                "fast": opts.fast,
+            }),
+            BackendChoice::Ethercat { interface, config } => serde_json::json!({
+                "kind": "ethercat",
+                "interface": interface,
+                "config_file": config.as_ref().map(|p| p.display().to_string()),
+                "cycle_period_s": dt,
+            }),
+        },
+    );
     let mut controller = Controller::with_safety(&robot, &est_cfg, gait_cfg, safety_cfg, dt)?;
     controller.set_overrun_budget(opts.overrun_budget);
     let cal_path = opts
@@ -291,6 +433,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
     let (cmd_tx, cmd_rx) = mpsc::channel();
     let stats = Arc::new(CycleStats::default());
     let shared = Arc::new(Shared {
+        config,
         latest: Mutex::new(crate::link::Snapshot::default()),
         stats: stats.clone(),
         dropped: dropped.clone(),

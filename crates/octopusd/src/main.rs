@@ -27,6 +27,11 @@ enum Command {
     /// The main job: run the daemon on the simulated robot, walk onto the
     /// paper's bricks through the operator interface, write log and report.
     Demo(octopusd::demo::DemoArgs),
+    /// Validate the configuration files (robot, estimation, gait, safety,
+    /// scenario or EtherCAT, key file, calibration) as `run` would, without
+    /// starting anything; prints the effective configuration as JSON.
+    /// Exit 0 when valid, 1 with the error naming the file and key.
+    CheckConfig(Box<RunArgs>),
     /// Serve the simulated robot as 18 emulated EtherCAT drives on a network
     /// interface (a "virtual robot bus", e.g. one end of a veth pair).
     VirtualBus(octopusd::virtual_bus::VirtualBusArgs),
@@ -161,6 +166,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::Demo(args)) => octopusd::demo::run(&args),
         Some(Command::VirtualBus(args)) => octopusd::virtual_bus::run(&args),
         Some(Command::Run(args)) => run(&args),
+        Some(Command::CheckConfig(args)) => check_config(&args),
         None => run(&cli.run),
     };
     match result {
@@ -170,6 +176,13 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+fn check_config(args: &RunArgs) -> Result<()> {
+    let cfg = octopusd::daemon::check_config(&args.options()?)?;
+    println!("{}", serde_json::to_string_pretty(&cfg)?);
+    eprintln!("octopusd: configuration valid");
+    Ok(())
 }
 
 fn run(args: &RunArgs) -> Result<()> {
@@ -195,4 +208,128 @@ fn run(args: &RunArgs) -> Result<()> {
         anyhow::bail!("shutdown did not reach the safe state in time");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    //! The documentation matches the code: every flag of `octopusd` and
+    //! every configuration key appear in the docs.
+
+    use super::*;
+    use clap::CommandFactory;
+
+    /// README.md, docs/*.md and the crates' README.md files, as one text.
+    fn docs() -> String {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let mut files = vec![root.join("README.md")];
+        for dir in [root.join("docs"), root.join("crates")] {
+            for e in std::fs::read_dir(&dir).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "md") {
+                    files.push(p.clone());
+                }
+                if p.join("README.md").is_file() {
+                    files.push(p.join("README.md"));
+                }
+            }
+        }
+        files
+            .iter()
+            .map(|f| std::fs::read_to_string(f).unwrap())
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    /// Every long flag of `cmd` and its subcommands, with the command path.
+    fn flags(cmd: &clap::Command, path: &str, out: &mut Vec<(String, String)>) {
+        for a in cmd.get_arguments() {
+            if let Some(l) = a.get_long()
+                && !matches!(l, "help" | "version")
+            {
+                out.push((path.to_string(), format!("--{l}")));
+            }
+        }
+        for s in cmd.get_subcommands() {
+            flags(s, &format!("{path} {}", s.get_name()), out);
+        }
+    }
+
+    /// `word` occurs in `text` delimited (not as part of a longer name).
+    fn mentions(text: &str, word: &str) -> bool {
+        text.match_indices(word).any(|(i, _)| {
+            let after = text[i + word.len()..].chars().next();
+            let before = text[..i].chars().next_back();
+            let name =
+                |c: Option<char>| c.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '-');
+            !name(after) && !(name(before) && !word.starts_with("--"))
+        })
+    }
+
+    #[test]
+    fn every_flag_is_documented() {
+        let docs = docs();
+        let mut all = Vec::new();
+        flags(&Cli::command(), "octopusd", &mut all);
+        assert!(all.len() > 20, "{all:?}");
+        let missing: Vec<_> = all.iter().filter(|(_, f)| !mentions(&docs, f)).collect();
+        assert!(
+            missing.is_empty(),
+            "flags the docs do not mention: {missing:?}"
+        );
+    }
+
+    /// The keys of a TOML or JSON tree (every table and array-of-tables level).
+    fn keys(v: &serde_json::Value, out: &mut std::collections::BTreeSet<String>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, x) in m {
+                    out.insert(k.clone());
+                    keys(x, out);
+                }
+            }
+            serde_json::Value::Array(a) => a.iter().for_each(|x| keys(x, out)),
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn every_config_key_is_documented() {
+        let docs = docs();
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let mut all = std::collections::BTreeSet::new();
+        // The shipped files.
+        let mut files = vec![
+            root.join("config/octopus3.toml"),
+            root.join("config/estimation.toml"),
+            root.join("config/gait.toml"),
+            root.join("crates/octopus-ethercat/ethercat.example.toml"),
+        ];
+        for e in std::fs::read_dir(root.join("config/scenarios")).unwrap() {
+            files.push(e.unwrap().path());
+        }
+        for f in &files {
+            let v: toml::Value = toml::from_str(&std::fs::read_to_string(f).unwrap()).unwrap();
+            keys(&serde_json::to_value(v).unwrap(), &mut all);
+        }
+        // Every key the serde structs accept (a file may set any of them).
+        let robot = octopus_robot::RobotDescription::octopus3();
+        keys(
+            &serde_json::to_value(octopus_gait::GaitConfig::default()).unwrap(),
+            &mut all,
+        );
+        keys(
+            &serde_json::to_value(octopus_estimation::EstimationConfig::default()).unwrap(),
+            &mut all,
+        );
+        keys(
+            &serde_json::to_value(octopus_safety::SafetyConfig::for_robot(&robot)).unwrap(),
+            &mut all,
+        );
+        assert!(all.len() > 80, "{all:?}");
+        let missing: Vec<_> = all.iter().filter(|k| !mentions(&docs, k)).collect();
+        assert!(
+            missing.is_empty(),
+            "config keys the docs do not mention: {missing:?}"
+        );
+    }
 }

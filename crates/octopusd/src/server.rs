@@ -31,6 +31,8 @@ pub type Pending = (ControlCommand, Sender<Result<(), Refusal>>);
 
 /// State the server threads share (never touched by the real-time loop).
 pub struct Shared {
+    /// The effective configuration (`config` replies with it).
+    pub config: serde_json::Value,
     /// The latest snapshot the loop published.
     pub latest: Mutex<Snapshot>,
     /// Loop statistics (atomics written by the loop).
@@ -461,6 +463,7 @@ fn to_command(req: &Request) -> Option<ControlCommand> {
         Request::Calibrate => ControlCommand::Calibrate,
         Request::Status
         | Request::Stats
+        | Request::Config
         | Request::Subscribe { .. }
         | Request::Lease
         | Request::Heartbeat
@@ -509,6 +512,7 @@ fn answer(req: &Request, shared: &Shared, conn: &Conn) -> Reply {
             let snap = *shared.latest.lock().expect("snapshot lock");
             return Reply::ok(name, Some(snapshot_json(&snap, shared)));
         }
+        Request::Config => return Reply::ok(name, Some(shared.config.clone())),
         Request::Stats => {
             let s = shared.stats.snapshot();
             return Reply::ok(

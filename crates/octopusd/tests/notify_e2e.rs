@@ -26,6 +26,18 @@ fn until(sock: &UnixDatagram, what: &str, seen: &mut Vec<String>) -> String {
     }
 }
 
+/// Kills the daemon if the test fails before it exits on its own.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
 #[test]
 fn ready_watchdog_and_stopping_reach_the_service_manager() {
     let dir = std::env::temp_dir().join(format!("octopusd-notify-e2e-{}", std::process::id()));
@@ -37,7 +49,7 @@ fn ready_watchdog_and_stopping_reach_the_service_manager() {
         .unwrap();
     // systemd sets WATCHDOG_PID to the service's pid: a shell that execs
     // the daemon keeps its pid.
-    let mut child = Command::new("sh")
+    let child = Command::new("sh")
         .args(["-c", "export WATCHDOG_PID=$$; exec \"$0\" \"$@\""])
         .arg(env!("CARGO_BIN_EXE_octopusd"))
         .args(["run", "--fast", "--rt-priority", "0", "--no-mlock"])
@@ -51,12 +63,13 @@ fn ready_watchdog_and_stopping_reach_the_service_manager() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    let mut child = KillOnDrop(child);
     let mut seen = Vec::new();
     until(&sock, "READY=1", &mut seen);
     until(&sock, "WATCHDOG=1", &mut seen);
     // SAFETY: signalling our own child by its pid.
     assert_eq!(
-        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
+        unsafe { libc::kill(child.0.id() as libc::pid_t, libc::SIGTERM) },
         0
     );
     let stopping = until(&sock, "STOPPING=1", &mut seen);
@@ -67,7 +80,7 @@ fn ready_watchdog_and_stopping_reach_the_service_manager() {
     );
     let t0 = Instant::now();
     let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
+        if let Some(s) = child.0.try_wait().unwrap() {
             break s;
         }
         assert!(
