@@ -138,3 +138,19 @@ pub fn run(args: &ReportArgs, json: bool, out: &mut impl Write) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn windows_parse_and_bad_ones_say_the_form() {
+        assert_eq!(parse_window("10..25").unwrap(), (10.0, 25.0));
+        assert_eq!(parse_window("2.5..").unwrap(), (2.5, f64::MAX));
+        assert_eq!(parse_window("..8").unwrap(), (0.0, 8.0));
+        for bad in ["10", "25..10", "a..b", "-1..3", "NaN..3", "3..3"] {
+            let e = parse_window(bad).unwrap_err().to_string();
+            assert!(e.contains("--window") && e.contains("START"), "{bad}: {e}");
+        }
+    }
+}

@@ -140,6 +140,46 @@ fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     (lo <= hi).then_some((lo, hi))
 }
 
+/// Pixel rows of the plot area that are not plotting area: caption,
+/// margins, the x label area (see [`render`]).
+const NON_PLOT_PX: u32 = 20 + 2 * 12 + 42 + 8;
+/// Height of one legend entry, and the legend box's padding (px).
+const LEGEND_ENTRY_PX: f64 = 20.0;
+const LEGEND_PAD_PX: f64 = 24.0;
+
+/// Widens `y0..y1` upwards so that the top `entries` legend rows of a
+/// figure `height_px` high lie above every data point: the data keeps the
+/// lower part of the plot, the legend (upper right) the headroom.
+fn with_legend_room(y0: f64, y1: f64, entries: usize, height_px: u32) -> (f64, f64) {
+    let plot_px = f64::from(height_px.saturating_sub(NON_PLOT_PX).max(100));
+    let legend_px = LEGEND_ENTRY_PX * entries as f64 + LEGEND_PAD_PX;
+    let frac = (legend_px / plot_px).min(0.6);
+    (y0, y1 + (y1 - y0) * frac / (1.0 - frac))
+}
+
+/// Tick labels with as many decimals as the tick spacing needs (about
+/// ten ticks over `lo..hi`), no more: 0.2 not 0.200000, 1200 not 1200.0.
+fn tick_formatter(lo: f64, hi: f64) -> impl Fn(f64) -> String {
+    let step = ((hi - lo) / 10.0).abs();
+    let decimals = if step > 0.0 && step.is_finite() {
+        (-step.log10()).ceil().clamp(0.0, 6.0) as usize
+    } else {
+        0
+    };
+    move |v| {
+        let t = format!("{v:.decimals$}");
+        // No "-0".
+        if t.trim_start_matches('-')
+            .chars()
+            .all(|c| c == '0' || c == '.')
+        {
+            t.trim_start_matches('-').to_string()
+        } else {
+            t
+        }
+    }
+}
+
 /// Draws `fig` at `width` × `height` and returns the PNG bytes.
 pub fn render(fig: &Figure, width: u32, height: u32) -> Result<Vec<u8>, String> {
     register_font()?;
@@ -160,6 +200,14 @@ pub fn render(fig: &Figure, width: u32, height: u32) -> Result<Vec<u8>, String> 
         y0.abs().max(1.0) * 0.1
     };
     let (y0, y1) = (y0 - pad, y1 + pad);
+    // Room above the data for the legend, so that it never covers a curve.
+    let entries = fig.lines.len()
+        + [MarkerKind::Touchdown, MarkerKind::Obstacle]
+            .iter()
+            .filter(|k| fig.markers.iter().any(|m| m.kind == **k && m.y.is_finite()))
+            .count();
+    let (y0, y1) = with_legend_room(y0, y1, entries, height);
+    let (fx, fy) = (tick_formatter(x0, x1), tick_formatter(y0, y1));
     let mut rgb = vec![255u8; width as usize * height as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
@@ -176,6 +224,10 @@ pub fn render(fig: &Figure, width: u32, height: u32) -> Result<Vec<u8>, String> 
             .x_desc("time (s)")
             .y_desc(fig.y_desc.as_str())
             .label_style((FONT, 14))
+            .x_labels(10)
+            .y_labels(8)
+            .x_label_formatter(&|v| fx(*v))
+            .y_label_formatter(&|v| fy(*v))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(|e| e.to_string())?;
@@ -269,6 +321,38 @@ pub fn render(fig: &Figure, width: u32, height: u32) -> Result<Vec<u8>, String> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The legend's rows (upper right, from the top of the plotting area)
+    /// end above the highest data point: the mapping of the widened range
+    /// onto the plot's pixels puts y1 below the legend box.
+    #[test]
+    fn the_legend_gets_room_above_the_data() {
+        for (entries, height) in [(1, 600), (5, 600), (8, 400), (3, 1200)] {
+            let (y0, y1) = (-20.0, 1500.0);
+            let (a, b) = with_legend_room(y0, y1, entries, height);
+            assert_eq!(a, y0);
+            let plot_px = f64::from(height - NON_PLOT_PX);
+            // Row of the data's top, counted from the plotting area's top.
+            let top_row = (b - y1) / (b - a) * plot_px;
+            let legend_bottom = LEGEND_ENTRY_PX * entries as f64 + LEGEND_PAD_PX;
+            assert!(
+                top_row >= legend_bottom - 0.5,
+                "{entries} entries, {height} px: data top at row {top_row}, legend to {legend_bottom}"
+            );
+        }
+    }
+
+    #[test]
+    fn tick_labels_have_the_decimals_their_spacing_needs() {
+        let f = tick_formatter(0.0, 2000.0);
+        assert_eq!(f(1200.0), "1200");
+        let f = tick_formatter(0.0, 2.5);
+        assert_eq!(f(0.2), "0.2");
+        assert_eq!(f(1.0), "1.0");
+        let f = tick_formatter(-0.9, -0.8);
+        assert_eq!(f(-0.85), "-0.85");
+        assert_eq!(tick_formatter(-1.0, 1.0)(-0.0001), "0.0");
+    }
 
     #[test]
     fn decimation_keeps_peaks_and_time_order() {

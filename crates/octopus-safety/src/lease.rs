@@ -173,15 +173,20 @@ impl RateLimiter {
 
 /// Compares two byte strings in time that depends only on `presented.len()`
 /// (not on where they differ, nor on the secret's content).
+/// Built on `subtle`'s `Choice` (its optimisation barrier keeps the
+/// compiler from turning the loop back into an early exit); the key is
+/// indexed cyclically so that a presented string of another length costs
+/// the same as one of the right length.
 pub fn constant_time_eq(secret: &[u8], presented: &[u8]) -> bool {
-    let mut diff = (secret.len() != presented.len()) as u8;
+    use subtle::ConstantTimeEq;
     if secret.is_empty() {
         return false;
     }
+    let mut eq = (secret.len() as u64).ct_eq(&(presented.len() as u64));
     for (i, b) in presented.iter().enumerate() {
-        diff |= b ^ secret[i % secret.len()];
+        eq &= b.ct_eq(&secret[i % secret.len()]);
     }
-    std::hint::black_box(diff) == 0
+    bool::from(eq)
 }
 
 /// The pre-shared key for TCP authentication. Its `Debug` and `Display`
@@ -239,10 +244,7 @@ impl fmt::Display for AuthToken {
 
 impl Drop for AuthToken {
     fn drop(&mut self) {
-        for b in self.key.iter_mut() {
-            // SAFETY: `b` is a valid, aligned, exclusive reference.
-            unsafe { std::ptr::write_volatile(b, 0) };
-        }
+        zeroize::Zeroize::zeroize(&mut self.key);
     }
 }
 

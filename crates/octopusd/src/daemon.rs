@@ -280,28 +280,15 @@ pub fn check_config(opts: &DaemonOptions) -> Result<serde_json::Value> {
     ))
 }
 
-/// UTC `YYYYMMDD-HHMMSS` for log names (civil-from-days, no time-zone database).
+/// UTC `YYYYMMDD-HHMMSS` for log names, now.
 pub fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs() as i64)
-        .unwrap_or(0);
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + if m <= 2 { 1 } else { 0 };
-    format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
+    utc_stamp_at(jiff::Timestamp::now())
+}
+
+/// UTC `YYYYMMDD-HHMMSS` of `t` (jiff: a timestamp formats in UTC, no
+/// time-zone database needed).
+pub fn utc_stamp_at(t: jiff::Timestamp) -> String {
+    t.strftime("%Y%m%d-%H%M%S").to_string()
 }
 
 /// Runs the daemon until SIGINT/SIGTERM (or `stop` is set), then shuts down
@@ -568,10 +555,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn utc_stamp_is_well_formed() {
+    fn utc_stamps_of_known_instants() {
+        let at = |secs| utc_stamp_at(jiff::Timestamp::from_second(secs).unwrap());
+        assert_eq!(at(0), "19700101-000000");
+        // A leap day, and the last second of a year (hand-computed).
+        assert_eq!(at(951_782_400), "20000229-000000");
+        assert_eq!(at(1_798_761_599), "20261231-235959");
         let s = utc_stamp();
         assert_eq!(s.len(), 15, "{s}");
         assert!(s.starts_with("20"), "{s}");
-        assert_eq!(&s[8..9], "-");
     }
 }
