@@ -5,9 +5,9 @@
 //! retried, no actuator left its stroke, the body stayed level within a few
 //! degrees and never dropped more than a few centimetres.
 
+use octopus_control::ControlCommand;
 use octopus_scenarios::Run;
 use octopus_sim::Surface;
-use octopusd::link::ControlCommand;
 
 /// Walks `steps` default strides on `scenario` and checks the outcome;
 /// `tops[i]` is the box whose top right leg `i + 4` must end on.

@@ -3,8 +3,8 @@
 //! least three feet on both sides support it and the centre of mass stays
 //! inside their polygon at every cycle.
 
+use octopus_control::ControlCommand;
 use octopus_scenarios::Run;
-use octopusd::link::ControlCommand;
 
 #[test]
 fn ten_steps_on_flat_ground() {

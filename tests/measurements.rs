@@ -1,10 +1,10 @@
 //! Measurements for docs/gait-results.md, not pass/fail checks: run with
 //! `cargo test --release -p octopus-scenarios --test measurements -- --ignored --nocapture`.
 
+use octopus_control::ControlCommand;
 use octopus_kinematics::Vec3;
 use octopus_scenarios::{Run, default_estimation, default_gait};
 use octopus_sim::{Scenario, Surface, TerrainBox};
-use octopusd::link::ControlCommand;
 
 /// A single brick under the right legs, from z = -0.90 on, of each height:
 /// does the walk step onto it?

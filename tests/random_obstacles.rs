@@ -2,10 +2,10 @@
 //! either side: every walk completes, statically stable and safe by the
 //! simulator's truth.
 
+use octopus_control::ControlCommand;
 use octopus_kinematics::Vec3;
 use octopus_scenarios::{Run, default_estimation, default_gait};
 use octopus_sim::{Scenario, TerrainBox};
-use octopusd::link::ControlCommand;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 

@@ -3,11 +3,11 @@
 //! (3000 N) outweigh the robot (2650 N), so before the swing tripod can
 //! register touchdown it has lifted the body off the other tripod.
 
+use octopus_control::ControlCommand;
 use octopus_estimation::EstimationConfig;
 use octopus_gait::HaltReason;
 use octopus_scenarios::{Run, default_estimation, default_gait};
 use octopus_sim::Scenario;
-use octopusd::link::ControlCommand;
 
 fn two_steps(est: &EstimationConfig) -> Run {
     let mut r = Run::new(&Scenario::builtin("flat").unwrap(), est, default_gait());

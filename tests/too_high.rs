@@ -2,11 +2,11 @@
 //! safely (it lands behind the obstacle), reports why, and the robot stays
 //! standing on six feet.
 
+use octopus_control::ControlCommand;
 use octopus_gait::{GaitState, HaltReason};
 use octopus_kinematics::Vec3;
 use octopus_scenarios::{Run, default_estimation, default_gait};
 use octopus_sim::{Scenario, TerrainBox};
-use octopusd::link::ControlCommand;
 
 #[test]
 fn a_wall_under_the_right_legs_stops_the_walk_safely() {

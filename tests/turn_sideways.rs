@@ -1,8 +1,8 @@
 //! Turning 90° in place and walking sideways on flat ground, judged by the
 //! simulator's truth.
 
+use octopus_control::ControlCommand;
 use octopus_scenarios::Run;
-use octopusd::link::ControlCommand;
 
 #[test]
 fn turns_ninety_degrees_in_place() {

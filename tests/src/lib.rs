@@ -1,5 +1,5 @@
 //! Harness for the end-to-end scenarios: the daemon's whole per-cycle path
-//! (`octopusd::controller::Controller`: forward kinematics, force estimate,
+//! (`octopus_control::Controller`: forward kinematics, force estimate,
 //! contact detection, adaptive gait, inverse kinematics, limits) driving the
 //! simulated robot (`octopus_sim::SimRobot`) cycle by cycle in-process, and
 //! judged only by the simulator's ground truth, never by the controller's
@@ -15,14 +15,14 @@
 use std::path::{Path, PathBuf};
 
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
+use octopus_control::ControlCommand;
+use octopus_control::Controller;
 use octopus_estimation::EstimationConfig;
 use octopus_gait::{GaitConfig, GaitState, HaltReason};
 use octopus_kinematics::{BodyPose, Vec3};
 use octopus_robot::{RobotDescription, Side};
 use octopus_sim::{GroundTruth, Scenario, SimRobot, Surface};
 use octopus_telemetry::CycleRecord;
-use octopusd::controller::Controller;
-use octopusd::link::ControlCommand;
 
 /// A foot counts as supporting when the terrain pushes on it with at least
 /// this much vertical force (N): well above contact noise, well below a
@@ -64,7 +64,7 @@ pub struct Event {
     pub cycle: u64,
     /// Leg 1–6, 0 for robot-wide.
     pub leg: u8,
-    /// Event name (see `octopusd::controller`).
+    /// Event name (see `octopus_control::controller`).
     pub kind: &'static str,
     /// Event value.
     pub value: f64,
@@ -302,7 +302,7 @@ impl Run {
             // Three stance feet carry the robot alone while the other
             // tripod swings: each must keep its touchdown flag.
             for i in 0..6 {
-                // Phase code 0 = stance (octopusd::controller::phase_code).
+                // Phase code 0 = stance (octopus_control::controller::phase_code).
                 if self.last.leg_phase[i] == 0 {
                     s.min_stance_estimate_n =
                         s.min_stance_estimate_n.min(self.last.foot_force_n[i][1]);
@@ -341,7 +341,7 @@ impl Run {
     /// Enables the drives, waits for the settling, stands up.
     pub fn enable_and_stand(&mut self) {
         self.command(ControlCommand::Enable);
-        for _ in 0..(octopusd::controller::SETTLE_CYCLES + 200) {
+        for _ in 0..(octopus_control::controller::SETTLE_CYCLES + 200) {
             self.step();
         }
         self.command(ControlCommand::Stand);

@@ -3,14 +3,14 @@
 //! summary's numbers agree with the records the test wrote.
 
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveCommand};
+use octopus_control::ControlCommand;
+use octopus_control::Controller;
 use octopus_gait::GaitState;
 use octopus_report::{ReportOptions, generate};
 use octopus_robot::RobotDescription;
 use octopus_sim::{Scenario, SimRobot};
 use octopus_telemetry::{CycleRecord, LogWriter};
 use octopusd::backend::Backend;
-use octopusd::controller::Controller;
-use octopusd::link::ControlCommand;
 
 #[test]
 fn a_short_simulated_walk_is_reported_faithfully() {
@@ -22,7 +22,7 @@ fn a_short_simulated_walk_is_reported_faithfully() {
     let robot = RobotDescription::octopus3();
     let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
     let mut backend = Backend::Sim(Box::new(sim));
-    let mut ctl = octopusd::daemon::default_controller(&robot, backend.cycle_period_s()).unwrap();
+    let mut ctl = octopus_control::defaults::controller(&robot, backend.cycle_period_s()).unwrap();
     let mut writer = LogWriter::create(&log, &Default::default()).unwrap();
     let mut fb = BusFeedback::default();
     let mut cmds = [DriveCommand::default(); AXIS_COUNT];
@@ -39,7 +39,7 @@ fn a_short_simulated_walk_is_reported_faithfully() {
     };
     ctl.handle(ControlCommand::Enable).unwrap();
     // Enable, then the controller's settling time before it accepts motion.
-    for _ in 0..(50 + octopusd::controller::SETTLE_CYCLES) {
+    for _ in 0..(50 + octopus_control::controller::SETTLE_CYCLES) {
         step(&mut ctl, &mut records);
     }
     ctl.handle(ControlCommand::Stand).unwrap();

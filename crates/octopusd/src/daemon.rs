@@ -15,13 +15,13 @@ use octopus_rt::{CycleStats, DmaLatencyGuard, Pacing, RtConfig};
 use octopus_sim::{Scenario, SimRobot};
 
 use crate::backend::Backend;
-use crate::controller::Controller;
 use crate::logging::LogSummary;
 use crate::notify::Notifier;
 use crate::operator::Authority;
 use crate::runloop::{LoopParts, spawn};
 use crate::server::{Shared, bind_tcp, bind_unix, load_token, serve_tcp, serve_unix};
 use crate::{bridge, logging};
+use octopus_control::Controller;
 
 /// Which drives to run on.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -79,7 +79,7 @@ pub struct DaemonOptions {
     /// written when `calibrate` completes (default `<log_dir>/calibration.toml`).
     pub calibration: Option<PathBuf>,
     /// Missed periods tolerated before `loop_overruns` (see
-    /// [`crate::controller::OVERRUN_BUDGET`]).
+    /// [`octopus_control::controller::OVERRUN_BUDGET`]).
     pub overrun_budget: u32,
 }
 
@@ -94,23 +94,12 @@ pub struct DaemonEnd {
     pub log: LogSummary,
 }
 
-/// The daemon's estimator defaults (`config/estimation.toml`, built in): the
-/// paper's values except where the simulated robot showed they cannot work
-/// (see the file's comments and docs/gait-results.md).
-pub const DEFAULT_ESTIMATION_TOML: &str = include_str!("../../../config/estimation.toml");
-/// The daemon's gait defaults (`config/gait.toml`, built in).
-pub const DEFAULT_GAIT_TOML: &str = include_str!("../../../config/gait.toml");
+pub use octopus_control::defaults::{DEFAULT_ESTIMATION_TOML, DEFAULT_GAIT_TOML};
 
-/// The controller with the daemon's built-in estimator and gait
-/// configurations for a bus of period `dt_s`: what tests, benchmarks and
-/// offline simulator runs drive cycle by cycle.
+/// The controller with the built-in estimator and gait configurations for a
+/// bus of period `dt_s` (see `octopus_control::defaults::controller`).
 pub fn default_controller(robot: &RobotDescription, dt_s: f64) -> Result<Controller> {
-    Ok(Controller::new(
-        robot,
-        &estimation_config(None)?,
-        gait_config(None)?,
-        dt_s,
-    )?)
+    Ok(octopus_control::defaults::controller(robot, dt_s)?)
 }
 
 /// The estimator configuration from `path`, or the built-in defaults.

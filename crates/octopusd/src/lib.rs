@@ -1,15 +1,18 @@
-//! `octopusd`, the daemon that owns the robot: the 1 kHz control loop
-//! (feedback → kinematics → force estimate → gait → IK → limits → drives),
-//! the operator interface, per-cycle telemetry and the main experiment.
+//! `octopusd`, the daemon that owns the robot: it runs the control cycle of
+//! `octopus_control` (feedback → kinematics → force estimate → gait → IK →
+//! limits → drives) at 1 kHz on a real-time thread, and adds the operator
+//! interface, per-cycle telemetry and the main experiment.
 //!
 //! Threads: the real-time loop ([`runloop`]) talks only through wait-free
 //! rings to the bridge ([`bridge`]), which serves the operator threads
 //! ([`server`]); the log writer ([`logging`]) drains the telemetry ring.
 #![deny(missing_docs)]
 
+/// The control cycle lives in its own crate; re-exported under its old path.
+pub use octopus_control::controller;
+
 pub mod backend;
 pub mod bridge;
-pub mod controller;
 pub mod daemon;
 pub mod demo;
 pub mod link;

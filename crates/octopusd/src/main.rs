@@ -109,7 +109,7 @@ struct RunArgs {
     /// (`loop_overruns`; one leaks out every 10 cycles). 100 = a 100 ms
     /// stall. Raise it only where timing is not under test (normal priority
     /// on a shared machine).
-    #[arg(long, default_value_t = octopusd::controller::OVERRUN_BUDGET)]
+    #[arg(long, default_value_t = octopus_control::controller::OVERRUN_BUDGET)]
     overrun_budget: u32,
 }
 

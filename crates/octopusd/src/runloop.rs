@@ -10,8 +10,8 @@ use octopus_telemetry::{CycleRecord, TelemetryProducer};
 
 use crate::backend::Backend;
 use crate::bridge::LoopSide;
-use crate::controller::Controller;
 use crate::link::Ack;
+use octopus_control::Controller;
 
 /// Snapshots are published every this many cycles.
 pub const SNAPSHOT_EVERY: u64 = 20;

@@ -25,13 +25,13 @@ use std::path::PathBuf;
 
 use octopus_bus::cia402::{Cia402State, StatusWord};
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveCommand};
+use octopus_control::ControlCommand;
+use octopus_control::controller::{Controller, Mode, STROKE_MARGIN_M};
 use octopus_gait::GaitState;
 use octopus_robot::{AxisId, RobotDescription};
 use octopus_sim::{InjectedFault, Scenario, SimRobot};
 use octopus_telemetry::{CycleRecord, TelemetryProducer};
 use octopusd::backend::Backend;
-use octopusd::controller::{Controller, Mode, STROKE_MARGIN_M};
-use octopusd::link::ControlCommand;
 use octopusd::logging::LogSummary;
 
 /// How far the body may sink after a fault (m): the legs that hold keep
@@ -131,7 +131,7 @@ impl Rig {
     fn new(dir: &std::path::Path) -> (Self, std::thread::JoinHandle<anyhow::Result<LogSummary>>) {
         let robot = RobotDescription::octopus3();
         let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
-        let ctl = octopusd::daemon::default_controller(&robot, 0.001).unwrap();
+        let ctl = octopus_control::defaults::controller(&robot, 0.001).unwrap();
         let (tx, rx) = octopus_telemetry::channel(4096);
         let meta = BTreeMap::from([("scenario".to_string(), "flat".to_string())]);
         let writer = octopusd::logging::spawn(dir.join("run.mcap"), meta, rx).unwrap();

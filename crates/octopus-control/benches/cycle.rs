@@ -7,12 +7,12 @@
 
 use divan::{Bencher, black_box};
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
+use octopus_control::ControlCommand;
+use octopus_control::Controller;
 use octopus_gait::GaitState;
 use octopus_robot::RobotDescription;
 use octopus_sim::{Scenario, SimRobot};
 use octopus_telemetry::CycleRecord;
-use octopusd::controller::Controller;
-use octopusd::link::ControlCommand;
 
 fn main() {
     divan::main();
@@ -39,7 +39,7 @@ impl Rig {
 fn walking_rig() -> Rig {
     let robot = RobotDescription::octopus3();
     let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
-    let ctl = octopusd::daemon::default_controller(&robot, 0.001).unwrap();
+    let ctl = octopus_control::defaults::controller(&robot, 0.001).unwrap();
     let mut rig = Rig {
         sim,
         ctl,

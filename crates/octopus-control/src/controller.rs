@@ -21,7 +21,7 @@ use octopus_safety::{
 };
 use octopus_telemetry::{CycleRecord, EventRecord};
 
-use crate::link::{CalibrationInfo, ControlCommand, Refusal, Snapshot};
+use crate::command::{CalibrationInfo, ControlCommand, Refusal, Snapshot};
 
 /// Margin kept inside every stroke end by the limit stage (m).
 pub const STROKE_MARGIN_M: f64 = 0.001;
@@ -193,6 +193,9 @@ pub enum ControllerError {
     /// The gait configuration is invalid.
     #[error("gait: {0}")]
     Gait(#[from] GaitError),
+    /// The gait configuration file does not parse.
+    #[error("gait configuration: {0}")]
+    GaitConfig(#[from] octopus_gait::ConfigError),
     /// The safety configuration is invalid.
     #[error("safety: {0}")]
     Safety(#[from] octopus_safety::SupervisorError),

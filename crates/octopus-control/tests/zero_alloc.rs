@@ -3,12 +3,12 @@
 //! while the robot walks, counted by a global allocator.
 
 use octopus_bus::{AXIS_COUNT, BusFeedback, DriveBus, DriveCommand};
+use octopus_control::ControlCommand;
+use octopus_control::Controller;
 use octopus_gait::GaitState;
 use octopus_robot::RobotDescription;
 use octopus_sim::{Scenario, SimRobot};
 use octopus_telemetry::CycleRecord;
-use octopusd::controller::Controller;
-use octopusd::link::ControlCommand;
 
 /// The controller and the simulated robot on flat ground, and one loop
 /// cycle as `runloop` runs it (exchange, control, telemetry push and drain).
@@ -19,7 +19,7 @@ fn rig() -> (
 ) {
     let robot = RobotDescription::octopus3();
     let sim = SimRobot::new(&robot, &Scenario::builtin("flat").unwrap()).unwrap();
-    let ctl = octopusd::daemon::default_controller(&robot, sim.cycle_period_s()).unwrap();
+    let ctl = octopus_control::defaults::controller(&robot, sim.cycle_period_s()).unwrap();
     let (mut tx, mut rx) = octopus_telemetry::channel(64);
     let mut fb = BusFeedback::default();
     let mut cmds = [DriveCommand::default(); AXIS_COUNT];
