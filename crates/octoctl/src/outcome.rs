@@ -55,8 +55,9 @@ pub struct Failure {
     pub message: String,
     /// What the operator can do about it, when there is something.
     pub hint: Option<String>,
-    /// The daemon's last status, when the failure is about the robot's state.
-    pub status: Option<serde_json::Value>,
+    /// The daemon's last status, when the failure is about the robot's
+    /// state (boxed: keeps the error small on the success path).
+    pub status: Option<Box<serde_json::Value>>,
 }
 
 impl std::fmt::Display for Failure {
@@ -88,7 +89,7 @@ impl Failure {
 
     /// Adds the daemon's status.
     pub fn with_status(mut self, status: serde_json::Value) -> Self {
-        self.status = Some(status);
+        self.status = Some(Box::new(status));
         self
     }
 

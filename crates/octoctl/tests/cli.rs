@@ -594,8 +594,8 @@ fn kin_json_is_full_precision_and_matches_the_kinematics() {
         // fk --json of the printed lengths: the same keys, the same foot.
         let ls = l.map(|x| x.to_string());
         let fkj = kin_json(&["fk", "--leg", &leg.to_string(), &ls[0], &ls[1], &ls[2]]);
-        for k in 0..3 {
-            assert!((f3(&fkj["foot_body_m"])[k] - foot[k]).abs() < 1e-9, "{fkj}");
+        for (got, want) in f3(&fkj["foot_body_m"]).iter().zip(foot) {
+            assert!((got - want).abs() < 1e-9, "{fkj}");
         }
         assert_eq!(f3(&fkj["lengths_m"]), l);
         // Velocity Jacobian dl/dp (leg frame) against central differences.

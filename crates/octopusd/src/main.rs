@@ -261,7 +261,9 @@ mod tests {
             let before = text[..i].chars().next_back();
             let name =
                 |c: Option<char>| c.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '-');
-            !name(after) && !(name(before) && !word.starts_with("--"))
+            // A flag may follow anything; a key must start a word.
+            let starts_word = !name(before) || word.starts_with("--");
+            !name(after) && starts_word
         })
     }
 
