@@ -404,6 +404,26 @@ fn a_walk_stopped_or_estopped_by_another_client_is_not_done() {
     ok(&d, &["disable"]);
 }
 
+/// `a` and `b` are the same JSON, numbers equal to a relative 1e-14.
+fn same(a: &serde_json::Value, b: &serde_json::Value) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>());
+            x.iter().for_each(|(k, v)| same(v, &y[k]));
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len());
+            x.iter().zip(y).for_each(|(u, v)| same(u, v));
+        }
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!((x - y).abs() <= 1e-14 * x.abs().max(y.abs()), "{x} vs {y}");
+        }
+        _ => assert_eq!(a, b),
+    }
+}
+
 /// `octoctl config show` prints what the daemon runs with: the gait,
 /// estimator and safety values equal the daemon's defaults as the library
 /// computes them (this daemon was started without files).
@@ -415,17 +435,19 @@ fn config_show_prints_the_effective_configuration() {
     assert_eq!(v["ok"], true, "{v}");
     let c = &v["data"];
     let robot = octopus_robot::RobotDescription::octopus3();
-    assert_eq!(
-        c["gait"],
-        serde_json::to_value(octopusd::daemon::gait_config(None).unwrap()).unwrap()
+    // serde_json's default parser (no `float_roundtrip`) may read the
+    // shortest representation back one ULP off: compare to 1e-14.
+    same(
+        &c["gait"],
+        &serde_json::to_value(octopusd::daemon::gait_config(None).unwrap()).unwrap(),
     );
-    assert_eq!(
-        c["estimation"],
-        serde_json::to_value(octopusd::daemon::estimation_config(None).unwrap()).unwrap()
+    same(
+        &c["estimation"],
+        &serde_json::to_value(octopusd::daemon::estimation_config(None).unwrap()).unwrap(),
     );
-    assert_eq!(
-        c["safety"],
-        serde_json::to_value(octopus_safety::SafetyConfig::for_robot(&robot)).unwrap()
+    same(
+        &c["safety"],
+        &serde_json::to_value(octopus_safety::SafetyConfig::for_robot(&robot)).unwrap(),
     );
     assert_eq!(c["robot"]["name"], robot.name.as_str());
     assert_eq!(c["backend"]["kind"], "sim");
@@ -434,7 +456,7 @@ fn config_show_prints_the_effective_configuration() {
     // The human form is the same JSON, pretty-printed.
     let text = ok(&d, &["config", "show"]);
     let again: serde_json::Value = serde_json::from_str(&text).unwrap();
-    assert_eq!(&again, c);
+    same(&again, c);
 }
 
 /// `octoctl --help` lists the exit statuses; `completions` prints a script
