@@ -48,8 +48,12 @@ pub use robot::{
     CYCLE_PERIOD_S, GRAVITY_M_S2, STANDING_FEET_BODY_M, SimError, SimRobot, UJOINT_LIMIT_RAD,
 };
 pub use scenario::{
-    BUILTIN_SCENARIOS, ExternalForceEvent, FaultEvent, FaultWhen, InitialPose, InitialState,
-    MAX_FRAME_LOSS_CYCLES, Scenario, ScenarioError, ScenarioFault,
+    BUILTIN_SCENARIOS, BodyForceEvent, ExternalForceEvent, FaultEvent, FaultWhen, InitialPose,
+    InitialState, MAX_FRAME_LOSS_CYCLES, MAX_HEIGHT_MAP_SIDE, MAX_TERRAIN_ITEMS, Scenario,
+    ScenarioError, ScenarioFault,
 };
-pub use terrain::{ContactParameters, Surface, Terrain, TerrainBox};
+pub use terrain::{
+    ContactParameters, FrictionRegion, HeightMap, RotatedBox, SlopePatch, Surface, Terrain,
+    TerrainBox,
+};
 pub use truth::{FaultFiring, FootTruth, GroundTruth, STANCE_LOAD_N, SWING_CLEARANCE_M};

@@ -205,6 +205,7 @@ pub struct SimRobot {
     /// Cycles of the current frame-loss burst still to come.
     frame_loss_left: u32,
     external: Vec<crate::scenario::ExternalForceEvent>,
+    body_forces: Vec<crate::scenario::BodyForceEvent>,
     rng: SplitMix64,
     truth: GroundTruth,
 }
@@ -309,6 +310,7 @@ impl SimRobot {
             last_command: [DriveCommand::default(); AXIS_COUNT],
             frame_loss_left: 0,
             external: scenario.external_forces.clone(),
+            body_forces: scenario.body_forces.clone(),
             rng: SplitMix64(scenario.seed ^ 0x6F63_746F_7075_7333),
             truth: GroundTruth::default(),
         };
@@ -322,6 +324,7 @@ impl SimRobot {
         // neither faults nor external forces act yet.
         let faults = std::mem::take(&mut robot.faults);
         let external = std::mem::take(&mut robot.external);
+        let body_forces = std::mem::take(&mut robot.body_forces);
         let power_off = robot.drive_cfg.power_off;
         robot.drive_cfg.power_off = crate::drive::PowerOffBehaviour::Brake;
         for _ in 0..settle_cycles {
@@ -330,6 +333,7 @@ impl SimRobot {
         robot.drive_cfg.power_off = power_off;
         robot.faults = faults;
         robot.external = external;
+        robot.body_forces = body_forces;
         robot.time_s = 0.0;
         robot.cycle = 0;
         robot.truth.actuator_work_j = [0.0; AXIS_COUNT];
@@ -339,32 +343,64 @@ impl SimRobot {
         Ok(robot)
     }
 
-    /// Puts the legs in the initial pose and the body on the terrain, level
-    /// and at rest. "standing": the feet keep their x and z in B and reach
-    /// down to the surface below each of them (by the plant's own inverse
-    /// map), the body 0.85 m above their mean support height; on flat ground
-    /// exactly the pose of `robot-iii.md`. "home": minimum strokes, the body
-    /// as low as the highest support allows.
+    /// Puts the legs in the initial pose and the body above the terrain,
+    /// level, turned by the start yaw and at rest. "standing": the feet keep
+    /// their x and z in B and reach down to the surface below each of them
+    /// (by the plant's own inverse map), the body 0.85 m above their mean
+    /// support height; a foot whose surface is out of its leg's reach stops at
+    /// the nearest length in stroke. On flat ground exactly the pose of
+    /// `robot-iii.md`. "home": minimum strokes. Either way the body is then
+    /// raised until no foot is below the terrain, and the settling (brakes on)
+    /// lets it come down onto whatever feet reach: on uneven ground it may end
+    /// tilted, on fewer than six feet.
     fn place(&mut self, scenario: &Scenario) -> Result<(), SimError> {
         let [x, z] = scenario.initial.position_xz_m;
+        let yaw = UnitQuaternion::from_axis_angle(&Vec3::y_axis(), scenario.initial.yaw_rad);
+        let r_wb = *yaw.to_rotation_matrix().matrix();
+        let world_xz = |foot_b: &Vec3| {
+            let d = r_wb * Vec3::new(foot_b.x, 0.0, foot_b.z);
+            (x + d.x, z + d.z)
+        };
         let nominal = STANDING_FEET_BODY_M.map(Vec3::from);
         // Foot-centre heights the terrain supports under each standing foot.
         let rest = std::array::from_fn::<f64, 6, _>(|i| {
-            let (h, per_radius) = self
-                .terrain
-                .support_below(x + nominal[i].x, z + nominal[i].z);
+            let (wx, wz) = world_xz(&nominal[i]);
+            let (h, per_radius) = self.terrain.support_below(wx, wz);
             h + self.legs[i].foot_radius_m * per_radius
         });
         let mean_rest = rest.iter().sum::<f64>() / 6.0;
         let body_y_standing = mean_rest - nominal[0].y;
         let mut body_y = f64::NEG_INFINITY;
         for (i, leg) in self.legs.iter().enumerate() {
+            let in_stroke = |l: &Vec3| {
+                (0..3).all(|k| l[k] >= leg.strokes[k].0 - 1e-9 && l[k] <= leg.strokes[k].1 + 1e-9)
+            };
+            let lengths_at = |y: f64| {
+                let mut foot_b = nominal[i];
+                foot_b.y = y;
+                let foot_l = leg.rotation_bl.transpose() * (foot_b - leg.origin_b);
+                leg.points.lengths_of(&leg.points.q_for_foot(&foot_l))
+            };
             let lengths = match scenario.initial.pose {
                 InitialPose::Standing => {
-                    let mut foot_b = nominal[i];
-                    foot_b.y = rest[i] - body_y_standing;
-                    let foot_l = leg.rotation_bl.transpose() * (foot_b - leg.origin_b);
-                    leg.points.lengths_of(&leg.points.q_for_foot(&foot_l))
+                    let want = rest[i] - body_y_standing;
+                    let l = lengths_at(want);
+                    if in_stroke(&l) {
+                        l
+                    } else {
+                        // Bisect towards the nominal standing height (in
+                        // stroke) for the reachable foot height nearest `want`.
+                        let (mut ok, mut bad) = (nominal[i].y, want);
+                        for _ in 0..60 {
+                            let mid = 0.5 * (ok + bad);
+                            if in_stroke(&lengths_at(mid)) {
+                                ok = mid;
+                            } else {
+                                bad = mid;
+                            }
+                        }
+                        lengths_at(ok)
+                    }
                 }
                 InitialPose::Home => {
                     Vec3::new(leg.strokes[0].0, leg.strokes[1].0, leg.strokes[2].0)
@@ -392,10 +428,12 @@ impl SimRobot {
             })?;
             self.warm_q[i] = st.q;
             let foot_b = leg.rotation_bl * st.foot_l + leg.origin_b;
-            let (h, per_radius) = self.terrain.support_below(x + foot_b.x, z + foot_b.z);
+            let (wx, wz) = world_xz(&foot_b);
+            let (h, per_radius) = self.terrain.support_below(wx, wz);
             body_y = body_y.max(h + leg.foot_radius_m * per_radius - foot_b.y);
         }
         self.position_m = Vec3::new(x, body_y, z);
+        self.rotation = yaw;
         Ok(())
     }
 
@@ -735,6 +773,15 @@ impl SimRobot {
             top += lw.force_w;
             let mut bot = rhs.fixed_rows_mut::<3>(3);
             bot += r_f.cross(&lw.force_w) - r_wb * lw.rel_torque_b;
+        }
+        for e in &self.body_forces {
+            if t_s >= e.from_s && t_s < e.until_s {
+                let r_p = r_wb * e.point_body_m;
+                let mut top = rhs.fixed_rows_mut::<3>(0);
+                top += e.force_world_n;
+                let mut bot = rhs.fixed_rows_mut::<3>(3);
+                bot += r_p.cross(&e.force_world_n);
+            }
         }
         let acc = m6
             .cholesky()

@@ -10,7 +10,10 @@ use octopus_robot::AxisId;
 use serde::Deserialize;
 
 use crate::drive::{DriveConfig, ERROR_INJECTED_DEFAULT, InjectedFault, PowerOffBehaviour};
-use crate::terrain::{ContactParameters, Slope, Terrain, TerrainBox};
+use crate::terrain::{
+    ContactParameters, FrictionRegion, HeightMap, RotatedBox, Slope, SlopePatch, Terrain,
+    TerrainBox,
+};
 
 type Vec3 = Vector3<f64>;
 
@@ -92,6 +95,8 @@ pub struct InitialState {
     pub pose: InitialPose,
     /// Body origin's world x and z (m); its height follows from the pose.
     pub position_xz_m: [f64; 2],
+    /// Body yaw at the start (rad, about +y, CCW from above; 0 faces −z).
+    pub yaw_rad: f64,
     /// Simulated time the plant runs, brakes applied, before t = 0 so that the
     /// robot starts at rest on its feet (s).
     pub settle_s: f64,
@@ -210,7 +215,30 @@ pub struct Scenario {
     pub faults: Vec<FaultEvent>,
     /// External foot forces.
     pub external_forces: Vec<ExternalForceEvent>,
+    /// External forces on the body (a push, a towed load).
+    pub body_forces: Vec<BodyForceEvent>,
 }
+
+/// A known external force on the body over a time window (a push, a rope).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyForceEvent {
+    /// Start (s).
+    pub from_s: f64,
+    /// End (s); infinite if the file gives none.
+    pub until_s: f64,
+    /// Force (N, world frame).
+    pub force_world_n: Vec3,
+    /// Where it acts, in the body frame (m).
+    pub point_body_m: Vec3,
+}
+
+/// Most entries of any one terrain list (`patches`, `ramps`, `boxes`,
+/// `rotated_boxes`, `friction`) and of `body_forces`: the contact loop visits
+/// every primitive each physics step.
+pub const MAX_TERRAIN_ITEMS: usize = 256;
+
+/// Most grid points along either side of `[terrain.height_map]`.
+pub const MAX_HEIGHT_MAP_SIDE: usize = 1024;
 
 // ---- the file schema -------------------------------------------------------
 
@@ -233,6 +261,17 @@ struct RawScenario {
     faults: Vec<RawFault>,
     #[serde(default)]
     external_forces: Vec<RawExternalForce>,
+    #[serde(default)]
+    body_forces: Vec<RawBodyForce>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBodyForce {
+    from_s: f64,
+    until_s: Option<f64>,
+    force_n: [f64; 3],
+    point_body_m: Option<[f64; 3]>,
 }
 
 #[derive(Deserialize, Default)]
@@ -246,6 +285,7 @@ struct RawSimulation {
 struct RawInitial {
     pose: Option<String>,
     position_xz_m: Option<[f64; 2]>,
+    yaw_deg: Option<f64>,
     settle_s: Option<f64>,
 }
 
@@ -256,6 +296,63 @@ struct RawTerrain {
     slope: Option<RawSlope>,
     #[serde(default)]
     boxes: Vec<RawBox>,
+    #[serde(default)]
+    patches: Vec<RawPatch>,
+    #[serde(default)]
+    ramps: Vec<RawRamp>,
+    height_map: Option<RawHeightMap>,
+    #[serde(default)]
+    rotated_boxes: Vec<RawRotatedBox>,
+    #[serde(default)]
+    friction: Vec<RawFriction>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPatch {
+    centre_xz_m: [f64; 2],
+    height_m: Option<f64>,
+    rise_heading_deg: Option<f64>,
+    angle_deg: f64,
+    length_m: f64,
+    width_m: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRamp {
+    start_xz_m: [f64; 2],
+    base_height_m: Option<f64>,
+    rise_heading_deg: Option<f64>,
+    angle_deg: f64,
+    length_m: f64,
+    width_m: f64,
+    top_length_m: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHeightMap {
+    origin_xz_m: [f64; 2],
+    cell_m: f64,
+    heights_m: Vec<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRotatedBox {
+    centre_xz_m: [f64; 2],
+    base_y_m: Option<f64>,
+    size_m: [f64; 3],
+    yaw_deg: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFriction {
+    min_xz_m: [f64; 2],
+    max_xz_m: [f64; 2],
+    friction_coefficient: f64,
 }
 
 #[derive(Deserialize)]
@@ -441,6 +538,13 @@ impl Validator<'_> {
             .enumerate()
             .map(|(i, f)| self.external(&format!("external_forces[{i}]"), f))
             .collect::<Result<Vec<_>, _>>()?;
+        self.at_most("body_forces", raw.body_forces.len())?;
+        let body_forces = raw
+            .body_forces
+            .iter()
+            .enumerate()
+            .map(|(i, f)| self.body_force(&format!("body_forces[{i}]"), f))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Scenario {
             source: self.file.to_path_buf(),
             name: raw.name,
@@ -452,6 +556,7 @@ impl Validator<'_> {
             drives,
             faults,
             external_forces,
+            body_forces,
         })
     }
 
@@ -468,6 +573,14 @@ impl Validator<'_> {
         };
         let position_xz_m = r.position_xz_m.unwrap_or([0.0, 0.0]);
         self.finite("initial.position_xz_m", &position_xz_m)?;
+        let yaw_deg = r.yaw_deg.unwrap_or(0.0);
+        self.finite("initial.yaw_deg", &[yaw_deg])?;
+        if !(-180.0..=180.0).contains(&yaw_deg) {
+            return Err(self.err(
+                "initial.yaw_deg",
+                format!("must be in [-180, 180] degrees (got {yaw_deg})"),
+            ));
+        }
         let settle_s = self.non_negative("initial.settle_s", r.settle_s, 0.5)?;
         if settle_s > 10.0 {
             return Err(self.err(
@@ -478,6 +591,7 @@ impl Validator<'_> {
         Ok(InitialState {
             pose,
             position_xz_m,
+            yaw_rad: yaw_deg.to_radians(),
             settle_s,
         })
     }
@@ -523,10 +637,197 @@ impl Validator<'_> {
                 max_m: Vec3::from(b.max_m),
             });
         }
+        self.at_most("terrain.boxes", r.boxes.len())?;
+        self.at_most("terrain.patches", r.patches.len())?;
+        self.at_most("terrain.ramps", r.ramps.len())?;
+        self.at_most("terrain.rotated_boxes", r.rotated_boxes.len())?;
+        self.at_most("terrain.friction", r.friction.len())?;
+        let mut patches = Vec::with_capacity(r.patches.len() + 2 * r.ramps.len());
+        for (i, p) in r.patches.iter().enumerate() {
+            let key = format!("terrain.patches[{i}]");
+            self.finite(&format!("{key}.centre_xz_m"), &p.centre_xz_m)?;
+            let height_m = p.height_m.unwrap_or(ground_height_m);
+            self.finite(&format!("{key}.height_m"), &[height_m])?;
+            patches.push(SlopePatch {
+                centre_xz_m: p.centre_xz_m,
+                height_m,
+                rise_heading_rad: self.heading(&key, p.rise_heading_deg)?,
+                angle_rad: self.incline(&key, p.angle_deg)?,
+                length_m: self.extent(&format!("{key}.length_m"), p.length_m)?,
+                width_m: self.extent(&format!("{key}.width_m"), p.width_m)?,
+            });
+        }
+        for (i, p) in r.ramps.iter().enumerate() {
+            // A ramp: a slope patch from its start line, then an optional
+            // level top at the height it reached.
+            let key = format!("terrain.ramps[{i}]");
+            self.finite(&format!("{key}.start_xz_m"), &p.start_xz_m)?;
+            let base = p.base_height_m.unwrap_or(ground_height_m);
+            self.finite(&format!("{key}.base_height_m"), &[base])?;
+            let heading = self.heading(&key, p.rise_heading_deg)?;
+            let angle = self.incline(&key, p.angle_deg)?;
+            let length = self.extent(&format!("{key}.length_m"), p.length_m)?;
+            let width = self.extent(&format!("{key}.width_m"), p.width_m)?;
+            let top = p.top_length_m.unwrap_or(0.0);
+            self.finite(&format!("{key}.top_length_m"), &[top])?;
+            if !(0.0..=1000.0).contains(&top) {
+                return Err(self.err(
+                    format!("{key}.top_length_m"),
+                    format!("must be in [0, 1000] m (got {top})"),
+                ));
+            }
+            let (dx, dz) = (-heading.sin(), -heading.cos());
+            let at = |d: f64| [p.start_xz_m[0] + d * dx, p.start_xz_m[1] + d * dz];
+            let rise = length * angle.tan();
+            patches.push(SlopePatch {
+                centre_xz_m: at(0.5 * length),
+                height_m: base + 0.5 * rise,
+                rise_heading_rad: heading,
+                angle_rad: angle,
+                length_m: length,
+                width_m: width,
+            });
+            if top > 0.0 {
+                patches.push(SlopePatch {
+                    centre_xz_m: at(length + 0.5 * top),
+                    height_m: base + rise,
+                    rise_heading_rad: heading,
+                    angle_rad: 0.0,
+                    length_m: top,
+                    width_m: width,
+                });
+            }
+        }
+        let height_map = match &r.height_map {
+            None => None,
+            Some(m) => Some(self.height_map(m)?),
+        };
+        let mut rotated_boxes = Vec::with_capacity(r.rotated_boxes.len());
+        for (i, b) in r.rotated_boxes.iter().enumerate() {
+            let key = format!("terrain.rotated_boxes[{i}]");
+            self.finite(&format!("{key}.centre_xz_m"), &b.centre_xz_m)?;
+            let base = b.base_y_m.unwrap_or(ground_height_m);
+            self.finite(&format!("{key}.base_y_m"), &[base])?;
+            for (k, name) in ["x", "y", "z"].iter().enumerate() {
+                self.extent(&format!("{key}.size_m ({name})"), b.size_m[k])?;
+            }
+            self.finite(&format!("{key}.yaw_deg"), &[b.yaw_deg])?;
+            rotated_boxes.push(RotatedBox {
+                centre_m: Vec3::new(b.centre_xz_m[0], base + 0.5 * b.size_m[1], b.centre_xz_m[1]),
+                half_extents_m: Vec3::from(b.size_m) * 0.5,
+                yaw_rad: b.yaw_deg.to_radians(),
+            });
+        }
+        let mut friction_regions = Vec::with_capacity(r.friction.len());
+        for (i, f) in r.friction.iter().enumerate() {
+            let key = format!("terrain.friction[{i}]");
+            self.finite(&format!("{key}.min_xz_m"), &f.min_xz_m)?;
+            self.finite(&format!("{key}.max_xz_m"), &f.max_xz_m)?;
+            if f.min_xz_m[0] >= f.max_xz_m[0] || f.min_xz_m[1] >= f.max_xz_m[1] {
+                return Err(self.err(
+                    format!("{key}.max_xz_m"),
+                    "must exceed min_xz_m in x and in z",
+                ));
+            }
+            self.finite(
+                &format!("{key}.friction_coefficient"),
+                &[f.friction_coefficient],
+            )?;
+            if !(0.0..=3.0).contains(&f.friction_coefficient) {
+                return Err(self.err(
+                    format!("{key}.friction_coefficient"),
+                    format!("must be in [0, 3] (got {})", f.friction_coefficient),
+                ));
+            }
+            friction_regions.push(FrictionRegion {
+                min_xz_m: f.min_xz_m,
+                max_xz_m: f.max_xz_m,
+                friction_coefficient: f.friction_coefficient,
+            });
+        }
         Ok(Terrain {
             ground_height_m,
             slope,
             boxes,
+            patches,
+            height_map,
+            rotated_boxes,
+            friction_regions,
+        })
+    }
+
+    fn at_most(&self, key: &str, n: usize) -> Result<(), ScenarioError> {
+        if n > MAX_TERRAIN_ITEMS {
+            return Err(self.err(
+                key,
+                format!("at most {MAX_TERRAIN_ITEMS} entries (got {n})"),
+            ));
+        }
+        Ok(())
+    }
+
+    fn heading(&self, key: &str, deg: Option<f64>) -> Result<f64, ScenarioError> {
+        let d = deg.unwrap_or(0.0);
+        let key = format!("{key}.rise_heading_deg");
+        self.finite(&key, &[d])?;
+        if !(-360.0..=360.0).contains(&d) {
+            return Err(self.err(key, format!("must be in [-360, 360] degrees (got {d})")));
+        }
+        Ok(d.to_radians())
+    }
+
+    fn incline(&self, key: &str, deg: f64) -> Result<f64, ScenarioError> {
+        let key = format!("{key}.angle_deg");
+        self.finite(&key, &[deg])?;
+        if deg.abs() >= 45.0 {
+            return Err(self.err(key, format!("must be in (-45, 45) degrees (got {deg})")));
+        }
+        Ok(deg.to_radians())
+    }
+
+    fn extent(&self, key: &str, v: f64) -> Result<f64, ScenarioError> {
+        self.finite(key, &[v])?;
+        if !(v > 0.0 && v <= 1000.0) {
+            return Err(self.err(key, format!("must be in (0, 1000] m (got {v})")));
+        }
+        Ok(v)
+    }
+
+    fn height_map(&self, m: &RawHeightMap) -> Result<HeightMap, ScenarioError> {
+        let key = "terrain.height_map";
+        self.finite(&format!("{key}.origin_xz_m"), &m.origin_xz_m)?;
+        let cell_m = self.extent(&format!("{key}.cell_m"), m.cell_m)?;
+        let rows = m.heights_m.len();
+        let cols = m.heights_m.first().map_or(0, Vec::len);
+        if !(2..=MAX_HEIGHT_MAP_SIDE).contains(&rows) || !(2..=MAX_HEIGHT_MAP_SIDE).contains(&cols)
+        {
+            return Err(self.err(
+                format!("{key}.heights_m"),
+                format!(
+                    "must have 2 to {MAX_HEIGHT_MAP_SIDE} rows of 2 to {MAX_HEIGHT_MAP_SIDE} heights (got {rows} x {cols})"
+                ),
+            ));
+        }
+        for (r, row) in m.heights_m.iter().enumerate() {
+            let k = format!("{key}.heights_m[{r}]");
+            if row.len() != cols {
+                return Err(self.err(
+                    k,
+                    format!(
+                        "every row must have {cols} heights like row 0 (got {})",
+                        row.len()
+                    ),
+                ));
+            }
+            self.finite(&k, row)?;
+            if row.iter().any(|h| h.abs() > 100.0) {
+                return Err(self.err(k, "heights must be within ±100 m"));
+            }
+        }
+        Ok(HeightMap {
+            origin_xz_m: m.origin_xz_m,
+            cell_m,
+            heights_m: m.heights_m.clone(),
         })
     }
 
@@ -811,6 +1112,38 @@ impl Validator<'_> {
             at_s: f.at_s,
             when,
             fault,
+        })
+    }
+
+    fn body_force(&self, key: &str, f: &RawBodyForce) -> Result<BodyForceEvent, ScenarioError> {
+        self.finite(&format!("{key}.from_s"), &[f.from_s])?;
+        self.finite(&format!("{key}.force_n"), &f.force_n)?;
+        let point = f.point_body_m.unwrap_or([0.0; 3]);
+        self.finite(&format!("{key}.point_body_m"), &point)?;
+        if point.iter().any(|p| p.abs() > 5.0) {
+            return Err(self.err(
+                format!("{key}.point_body_m"),
+                "must be within 5 m of the body origin",
+            ));
+        }
+        let until_s = match f.until_s {
+            None => f64::INFINITY,
+            Some(u) => {
+                self.finite(&format!("{key}.until_s"), &[u])?;
+                if u <= f.from_s {
+                    return Err(self.err(
+                        format!("{key}.until_s"),
+                        format!("must be later than from_s ({} s), got {u} s", f.from_s),
+                    ));
+                }
+                u
+            }
+        };
+        Ok(BodyForceEvent {
+            from_s: f.from_s,
+            until_s,
+            force_world_n: Vec3::from(f.force_n),
+            point_body_m: Vec3::from(point),
         })
     }
 

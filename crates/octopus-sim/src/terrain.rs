@@ -1,9 +1,12 @@
-//! Terrain geometry and the compliant foot contact: flat ground (optionally
-//! with a slope), axis-aligned boxes (bricks), spring–damper normal force and
-//! Coulomb friction with stick/slip.
+//! Terrain geometry and the compliant foot contact: the ground (flat, the
+//! legacy forward ramp, planar slope patches in any direction, a height map),
+//! axis-aligned and rotated boxes, friction per region, spring–damper normal
+//! force and Coulomb friction with stick/slip.
 //!
 //! World frame W: y up, gravity −y; at t = 0 the body frame B coincides with W
-//! up to the body's height (forward is −z).
+//! up to the body's height and the start yaw (forward is −z). Headings and
+//! yaws are counter-clockwise seen from above (about +y): 0° = −z
+//! (forward), 90° = −x (left), −90° = +x (right), as the gait's heading.
 
 use nalgebra::Vector3;
 
@@ -14,9 +17,10 @@ type Vec3 = Vector3<f64>;
 pub enum Surface {
     /// The ground (flat part or slope).
     Ground,
-    /// The top face of box `index` (the contact normal is mostly +y).
+    /// The top face of box `index` (the contact normal is mostly +y);
+    /// `index` counts `Terrain::boxes` first, then `Terrain::rotated_boxes`.
     BoxTop(usize),
-    /// A side (or bottom) face or edge of box `index`.
+    /// A side (or bottom) face or edge of box `index` (counted as for `BoxTop`).
     BoxSide(usize),
 }
 
@@ -39,7 +43,146 @@ pub struct Slope {
     pub start_z_m: f64,
 }
 
-/// The terrain: ground height, optional slope, boxes.
+/// A bounded planar patch of ground, inclined in any direction: inside its
+/// rectangle (centred on `centre_xz_m`, `length_m` along the rise heading and
+/// `width_m` across it) it replaces the ground below it. Outside the patch the
+/// ground is what it would be without it (a patch whose edge is not at the
+/// surrounding height leaves a step there, felt only from above: use boxes for
+/// vertical faces).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlopePatch {
+    /// Centre of the rectangle, world (x, z) (m).
+    pub centre_xz_m: [f64; 2],
+    /// Surface height at the centre (m).
+    pub height_m: f64,
+    /// Direction in which the surface rises (rad, CCW from above; 0 = −z).
+    pub rise_heading_rad: f64,
+    /// Inclination (rad), |angle| < 45°; negative falls along the heading.
+    pub angle_rad: f64,
+    /// Extent along the rise heading (m).
+    pub length_m: f64,
+    /// Extent across it (m).
+    pub width_m: f64,
+}
+
+impl SlopePatch {
+    /// Unit horizontal rise direction (x, z).
+    fn direction(&self) -> (f64, f64) {
+        let (s, c) = self.rise_heading_rad.sin_cos();
+        (-s, -c)
+    }
+
+    /// Surface height and upward normal at (x, z) if inside the patch.
+    fn at(&self, x: f64, z: f64) -> Option<(f64, Vec3)> {
+        let (dx, dz) = self.direction();
+        let (rx, rz) = (x - self.centre_xz_m[0], z - self.centre_xz_m[1]);
+        let along = rx * dx + rz * dz;
+        let across = -rx * dz + rz * dx;
+        if along.abs() > 0.5 * self.length_m || across.abs() > 0.5 * self.width_m {
+            return None;
+        }
+        let t = self.angle_rad.tan();
+        // y = h + t·along: gradient t·d, normal ∝ (−t·dx, 1, −t·dz).
+        let n = Vec3::new(-t * dx, 1.0, -t * dz).normalize();
+        Some((self.height_m + t * along, n))
+    }
+}
+
+/// A height map: heights on a regular grid in (x, z), bilinearly
+/// interpolated; inside its extent it replaces the ground (and any patch).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeightMap {
+    /// World (x, z) of grid point (0, 0) (m).
+    pub origin_xz_m: [f64; 2],
+    /// Grid spacing (m), the same along x and z.
+    pub cell_m: f64,
+    /// Heights (m): `heights_m[row][column]`, row along +z, column along +x;
+    /// every row the same length, at least 2 × 2.
+    pub heights_m: Vec<Vec<f64>>,
+}
+
+impl HeightMap {
+    /// Interpolated height and upward normal at (x, z) if inside the grid.
+    fn at(&self, x: f64, z: f64) -> Option<(f64, Vec3)> {
+        let rows = self.heights_m.len();
+        let cols = self.heights_m.first().map_or(0, Vec::len);
+        let u = (x - self.origin_xz_m[0]) / self.cell_m;
+        let v = (z - self.origin_xz_m[1]) / self.cell_m;
+        if rows < 2 || cols < 2 || !(0.0..=(cols - 1) as f64).contains(&u) {
+            return None;
+        }
+        if !(0.0..=(rows - 1) as f64).contains(&v) {
+            return None;
+        }
+        let c = (u.floor() as usize).min(cols - 2);
+        let r = (v.floor() as usize).min(rows - 2);
+        let (fu, fv) = (u - c as f64, v - r as f64);
+        let h = &self.heights_m;
+        let (h00, h01, h10, h11) = (h[r][c], h[r][c + 1], h[r + 1][c], h[r + 1][c + 1]);
+        let y = h00 * (1.0 - fu) * (1.0 - fv)
+            + h01 * fu * (1.0 - fv)
+            + h10 * (1.0 - fu) * fv
+            + h11 * fu * fv;
+        let dy_dx = ((h01 - h00) * (1.0 - fv) + (h11 - h10) * fv) / self.cell_m;
+        let dy_dz = ((h10 - h00) * (1.0 - fu) + (h11 - h01) * fu) / self.cell_m;
+        Some((y, Vec3::new(-dy_dx, 1.0, -dy_dz).normalize()))
+    }
+}
+
+/// A box rotated about the vertical: `half_extents_m` along its own x, y, z
+/// axes, which are the world's turned by `yaw_rad` about +y.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RotatedBox {
+    /// Centre (m, world).
+    pub centre_m: Vec3,
+    /// Half the size along each own axis (m).
+    pub half_extents_m: Vec3,
+    /// Rotation about +y (rad, CCW from above).
+    pub yaw_rad: f64,
+}
+
+impl RotatedBox {
+    /// World point into the box's frame (centred, unrotated).
+    fn to_local(&self, p: &Vec3) -> Vec3 {
+        let (s, c) = self.yaw_rad.sin_cos();
+        let d = p - self.centre_m;
+        // Ry(−yaw)·d.
+        Vec3::new(c * d.x - s * d.z, d.y, s * d.x + c * d.z)
+    }
+
+    /// Box-frame direction into the world.
+    fn to_world_dir(&self, v: &Vec3) -> Vec3 {
+        let (s, c) = self.yaw_rad.sin_cos();
+        Vec3::new(c * v.x + s * v.z, v.y, -s * v.x + c * v.z)
+    }
+
+    /// The box in its own frame, as an axis-aligned box.
+    fn local_box(&self) -> TerrainBox {
+        TerrainBox {
+            min_m: -self.half_extents_m,
+            max_m: self.half_extents_m,
+        }
+    }
+}
+
+/// A region of the ground (and everything standing on it) with its own
+/// Coulomb friction coefficient: an axis-aligned rectangle in (x, z).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrictionRegion {
+    /// Minimum world (x, z) (m).
+    pub min_xz_m: [f64; 2],
+    /// Maximum world (x, z) (m).
+    pub max_xz_m: [f64; 2],
+    /// Coulomb friction coefficient μ inside.
+    pub friction_coefficient: f64,
+}
+
+/// The terrain: the ground (flat height, legacy ramp, patches, height map),
+/// boxes, friction regions.
+///
+/// Ground height below (x, z): the height map where it covers the point, else
+/// the last slope patch that covers it, else the legacy ramp, else
+/// `ground_height_m`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Terrain {
     /// Height of the flat ground (m).
@@ -48,6 +191,76 @@ pub struct Terrain {
     pub slope: Option<Slope>,
     /// Boxes standing on the ground.
     pub boxes: Vec<TerrainBox>,
+    /// Planar ground patches, later ones over earlier ones.
+    pub patches: Vec<SlopePatch>,
+    /// Optional height map, over everything else on the ground.
+    pub height_map: Option<HeightMap>,
+    /// Boxes rotated about the vertical (contact primitives after `boxes`;
+    /// [`Surface`] indexes them as `boxes.len() + j`).
+    pub rotated_boxes: Vec<RotatedBox>,
+    /// Friction regions, later ones over earlier ones; elsewhere the
+    /// contact's own coefficient.
+    pub friction_regions: Vec<FrictionRegion>,
+}
+
+/// Sphere (centre `c`, radius `r`) against an axis-aligned box.
+fn box_touch(b: &TerrainBox, c: &Vec3, r: f64) -> Option<Touch> {
+    let q = Vec3::new(
+        c.x.clamp(b.min_m.x, b.max_m.x),
+        c.y.clamp(b.min_m.y, b.max_m.y),
+        c.z.clamp(b.min_m.z, b.max_m.z),
+    );
+    let w = c - q;
+    let d = w.norm();
+    if d > 1e-12 {
+        let depth = r - d;
+        return (depth > 0.0).then(|| Touch {
+            depth_m: depth,
+            normal: w / d,
+        });
+    }
+    // Centre inside the box: push out through the nearest face.
+    let faces = [
+        (c.x - b.min_m.x, -Vec3::x()),
+        (b.max_m.x - c.x, Vec3::x()),
+        (c.y - b.min_m.y, -Vec3::y()),
+        (b.max_m.y - c.y, Vec3::y()),
+        (c.z - b.min_m.z, -Vec3::z()),
+        (b.max_m.z - c.z, Vec3::z()),
+    ];
+    let (dist, n) =
+        faces.iter().copied().fold(
+            (f64::INFINITY, Vec3::y()),
+            |a, f| if f.0 < a.0 { f } else { a },
+        );
+    Some(Touch {
+        depth_m: r + dist,
+        normal: n,
+    })
+}
+
+/// Signed distance from a point to an axis-aligned box (negative inside).
+fn box_distance(b: &TerrainBox, c: &Vec3) -> f64 {
+    let q = Vec3::new(
+        c.x.clamp(b.min_m.x, b.max_m.x),
+        c.y.clamp(b.min_m.y, b.max_m.y),
+        c.z.clamp(b.min_m.z, b.max_m.z),
+    );
+    let d = (c - q).norm();
+    if d > 0.0 {
+        d
+    } else {
+        -[
+            c.x - b.min_m.x,
+            b.max_m.x - c.x,
+            c.y - b.min_m.y,
+            b.max_m.y - c.y,
+            c.z - b.min_m.z,
+            b.max_m.z - c.z,
+        ]
+        .into_iter()
+        .fold(f64::INFINITY, f64::min)
+    }
 }
 
 /// Parameters of the compliant contact.
@@ -87,12 +300,17 @@ struct Touch {
 impl Terrain {
     /// Number of contact primitives (ground + boxes): one friction anchor each per foot.
     pub fn primitive_count(&self) -> usize {
-        1 + self.boxes.len()
+        1 + self.boxes.len() + self.rotated_boxes.len()
     }
 
     /// Ground height and its upward normal below the point (x, z).
-    fn ground_below(&self, x: f64, z: f64) -> (f64, Vec3) {
-        let _ = x;
+    pub fn ground_below(&self, x: f64, z: f64) -> (f64, Vec3) {
+        if let Some(g) = self.height_map.as_ref().and_then(|m| m.at(x, z)) {
+            return g;
+        }
+        if let Some(g) = self.patches.iter().rev().find_map(|p| p.at(x, z)) {
+            return g;
+        }
         match self.slope {
             Some(s) if z < s.start_z_m => {
                 let (sn, cs) = s.angle_rad.sin_cos();
@@ -118,38 +336,13 @@ impl Terrain {
                 normal: n,
             });
         }
-        let b = &self.boxes[k - 1];
-        let q = Vec3::new(
-            c.x.clamp(b.min_m.x, b.max_m.x),
-            c.y.clamp(b.min_m.y, b.max_m.y),
-            c.z.clamp(b.min_m.z, b.max_m.z),
-        );
-        let w = c - q;
-        let d = w.norm();
-        if d > 1e-12 {
-            let depth = r - d;
-            return (depth > 0.0).then(|| Touch {
-                depth_m: depth,
-                normal: w / d,
-            });
+        if k <= self.boxes.len() {
+            return box_touch(&self.boxes[k - 1], c, r);
         }
-        // Centre inside the box: push out through the nearest face.
-        let faces = [
-            (c.x - b.min_m.x, -Vec3::x()),
-            (b.max_m.x - c.x, Vec3::x()),
-            (c.y - b.min_m.y, -Vec3::y()),
-            (b.max_m.y - c.y, Vec3::y()),
-            (c.z - b.min_m.z, -Vec3::z()),
-            (b.max_m.z - c.z, Vec3::z()),
-        ];
-        let (dist, n) =
-            faces.iter().copied().fold(
-                (f64::INFINITY, Vec3::y()),
-                |a, f| if f.0 < a.0 { f } else { a },
-            );
-        Some(Touch {
-            depth_m: r + dist,
-            normal: n,
+        let rb = &self.rotated_boxes[k - 1 - self.boxes.len()];
+        box_touch(&rb.local_box(), &rb.to_local(c), r).map(|t| Touch {
+            depth_m: t.depth_m,
+            normal: rb.to_world_dir(&t.normal),
         })
     }
 
@@ -161,30 +354,25 @@ impl Terrain {
         let (h, n) = self.ground_below(c.x, c.z);
         let mut gap = (c - Vec3::new(c.x, h, c.z)).dot(&n) - r;
         for b in &self.boxes {
-            let q = Vec3::new(
-                c.x.clamp(b.min_m.x, b.max_m.x),
-                c.y.clamp(b.min_m.y, b.max_m.y),
-                c.z.clamp(b.min_m.z, b.max_m.z),
-            );
-            let d = (c - q).norm();
-            let d = if d > 0.0 {
-                d
-            } else {
-                // Centre inside the box: minus the distance to the nearest face.
-                -[
-                    c.x - b.min_m.x,
-                    b.max_m.x - c.x,
-                    c.y - b.min_m.y,
-                    b.max_m.y - c.y,
-                    c.z - b.min_m.z,
-                    b.max_m.z - c.z,
-                ]
-                .into_iter()
-                .fold(f64::INFINITY, f64::min)
-            };
-            gap = gap.min(d - r);
+            gap = gap.min(box_distance(b, c) - r);
+        }
+        for rb in &self.rotated_boxes {
+            gap = gap.min(box_distance(&rb.local_box(), &rb.to_local(c)) - r);
         }
         gap
+    }
+
+    /// Coulomb friction coefficient at world (x, z): the last friction
+    /// region covering it, else `default`.
+    pub fn friction_at(&self, x: f64, z: f64, default: f64) -> f64 {
+        self.friction_regions
+            .iter()
+            .rev()
+            .find(|f| {
+                (f.min_xz_m[0]..=f.max_xz_m[0]).contains(&x)
+                    && (f.min_xz_m[1]..=f.max_xz_m[1]).contains(&z)
+            })
+            .map_or(default, |f| f.friction_coefficient)
     }
 
     fn surface(k: usize, normal: &Vec3) -> Surface {
@@ -216,6 +404,14 @@ impl Terrain {
                 && b.max_m.y > best.0
             {
                 best = (b.max_m.y, 1.0);
+            }
+        }
+        for rb in &self.rotated_boxes {
+            let l = rb.to_local(&Vec3::new(x, 0.0, z));
+            let top = rb.centre_m.y + rb.half_extents_m.y;
+            if l.x.abs() <= rb.half_extents_m.x && l.z.abs() <= rb.half_extents_m.z && top > best.0
+            {
+                best = (top, 1.0);
             }
         }
         best
@@ -277,7 +473,8 @@ pub fn foot_contact(
         d -= n * d.dot(&n);
         let vt = v - n * vn;
         let mut ft = -p.tangential_stiffness_n_per_m * d - p.tangential_damping_n_s_per_m * vt;
-        let limit = p.friction_coefficient * fn_;
+        let mu = terrain.friction_at(c.x, c.z, p.friction_coefficient);
+        let limit = mu * fn_;
         let ft_norm = ft.norm();
         if ft_norm > limit {
             out.sliding = true;
@@ -310,12 +507,11 @@ mod tests {
 
     fn brick() -> Terrain {
         Terrain {
-            ground_height_m: 0.0,
-            slope: None,
             boxes: vec![TerrainBox {
                 min_m: Vec3::new(0.0, 0.0, -1.0),
                 max_m: Vec3::new(1.0, 0.1, 0.0),
             }],
+            ..Terrain::default()
         }
     }
 
@@ -388,5 +584,116 @@ mod tests {
         };
         assert!((t.height_below(0.0, -1.0) - 20f64.to_radians().tan()).abs() < 1e-12);
         assert_eq!(t.height_below(0.0, 1.0), 0.0);
+    }
+
+    #[test]
+    fn a_patch_rising_to_the_left_has_the_height_and_normal_of_its_plane() {
+        let a = 15f64.to_radians();
+        let t = Terrain {
+            patches: vec![SlopePatch {
+                centre_xz_m: [0.0, 0.0],
+                height_m: 0.1,
+                rise_heading_rad: 90f64.to_radians(),
+                angle_rad: a,
+                length_m: 2.0,
+                width_m: 1.0,
+            }],
+            ..Terrain::default()
+        };
+        // Rises towards -x (left): 0.5 m left of the centre it is 0.5·tan a higher.
+        let (h, n) = t.ground_below(-0.5, 0.2);
+        assert!((h - (0.1 + 0.5 * a.tan())).abs() < 1e-12);
+        assert!((n - Vec3::new(a.sin(), a.cos(), 0.0)).norm() < 1e-12);
+        // Outside the width (|z| > 0.5) the flat ground is back.
+        assert_eq!(t.ground_below(-0.5, 0.6).0, 0.0);
+        // A resting sphere feels the spring force along the plane's normal.
+        let p = ContactParameters::default();
+        let mut anchors = [Anchor::default(); 1];
+        let c = Vec3::new(-0.5, h, 0.2) + n * (0.04 - 0.001);
+        let f = foot_contact(&t, &p, &c, &Vec3::zeros(), 0.04, &mut anchors);
+        assert!((f.force_n - n * 400.0).norm() < 1e-6, "{:?}", f.force_n);
+    }
+
+    #[test]
+    fn a_height_map_of_a_plane_reproduces_the_plane() {
+        // Heights sampled from y = 0.2·x − 0.1·z: bilinear interpolation is exact.
+        let heights_m = (0..4)
+            .map(|r| {
+                (0..5)
+                    .map(|c| 0.2 * (c as f64 * 0.5) - 0.1 * (r as f64 * 0.5))
+                    .collect()
+            })
+            .collect();
+        let t = Terrain {
+            height_map: Some(HeightMap {
+                origin_xz_m: [0.0, 0.0],
+                cell_m: 0.5,
+                heights_m,
+            }),
+            ..Terrain::default()
+        };
+        let (h, n) = t.ground_below(1.3, 0.7);
+        assert!((h - (0.2 * 1.3 - 0.1 * 0.7)).abs() < 1e-12);
+        assert!((n - Vec3::new(-0.2, 1.0, 0.1).normalize()).norm() < 1e-12);
+        assert_eq!(t.ground_below(2.1, 0.7).0, 0.0, "outside the grid");
+    }
+
+    #[test]
+    fn a_rotated_box_pushes_along_its_own_face_normal() {
+        let yaw = 30f64.to_radians();
+        let t = Terrain {
+            rotated_boxes: vec![RotatedBox {
+                centre_m: Vec3::new(0.0, 0.1, 0.0),
+                half_extents_m: Vec3::new(0.5, 0.1, 0.3),
+                yaw_rad: yaw,
+            }],
+            ..Terrain::default()
+        };
+        // The box's own +x face normal in the world is Ry(yaw)·x = (cos, 0, −sin).
+        let nx = Vec3::new(yaw.cos(), 0.0, -yaw.sin());
+        let c = Vec3::new(0.0, 0.1, 0.0) + nx * (0.5 + 0.04 - 0.002);
+        let p = ContactParameters::default();
+        let mut anchors = [Anchor::default(); 2];
+        let f = foot_contact(&t, &p, &c, &Vec3::zeros(), 0.04, &mut anchors);
+        assert_eq!(f.main_surface, Some(Surface::BoxSide(0)));
+        assert!((f.force_n - nx * 800.0).norm() < 1e-6, "{:?}", f.force_n);
+        // Its top is walkable at 0.2 m inside the turned footprint only.
+        let inside = Vec3::new(0.0, 0.0, 0.0) + nx * 0.45;
+        assert_eq!(t.height_below(inside.x, inside.z), 0.2);
+        let outside = Vec3::new(0.0, 0.0, 0.0) + nx * 0.55;
+        assert_eq!(t.height_below(outside.x, outside.z), 0.0);
+        assert!((t.clearance(&(c + nx * 0.01), 0.04) - 0.008).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_friction_region_sets_the_coulomb_limit_inside_it() {
+        let t = Terrain {
+            friction_regions: vec![FrictionRegion {
+                min_xz_m: [0.0, -1.0],
+                max_xz_m: [1.0, 1.0],
+                friction_coefficient: 0.3,
+            }],
+            ..Terrain::default()
+        };
+        let p = ContactParameters::default();
+        for (x, mu) in [(0.5, 0.3), (-0.5, 0.8)] {
+            let mut a = [Anchor::default(); 1];
+            let c0 = Vec3::new(x, 0.04 - 0.001, 0.0);
+            foot_contact(&t, &p, &c0, &Vec3::zeros(), 0.04, &mut a);
+            let f = foot_contact(
+                &t,
+                &p,
+                &(c0 + Vec3::x() * 0.01),
+                &Vec3::zeros(),
+                0.04,
+                &mut a,
+            );
+            assert!(f.sliding);
+            assert!(
+                (f.force_n.x + mu * 400.0).abs() < 1e-9,
+                "{x}: {:?}",
+                f.force_n
+            );
+        }
     }
 }

@@ -206,6 +206,20 @@ impl GroundTruth {
                 .any(|(j, f)| j != leg_index && f.is_airborne())
     }
 
+    /// Body attitude `[roll, pitch, yaw]` (rad) from the true rotation W←B,
+    /// decomposed as R = Ry(yaw)·Rx(pitch)·Rz(roll): yaw about the world
+    /// vertical (CCW from above, 0 = facing −z), pitch about the body's x
+    /// (positive = nose up, the front rises), roll about its z (positive =
+    /// the right side rises). The convention of the attitude estimate and of
+    /// `octoctl export`'s `body_roll_deg`, `body_pitch_deg`, `body_yaw_deg`.
+    pub fn body_attitude_rad(&self) -> [f64; 3] {
+        let r = self.body_pose.rotation.matrix();
+        let pitch = (-r[(1, 2)]).clamp(-1.0, 1.0).asin();
+        let roll = r[(1, 0)].atan2(r[(1, 1)]);
+        let yaw = r[(0, 2)].atan2(r[(2, 2)]);
+        [roll, pitch, yaw]
+    }
+
     /// Sum of the vertical (world y) contact forces on all feet (N).
     pub fn total_vertical_contact_force_n(&self) -> f64 {
         self.feet.iter().map(|f| f.contact_force_world_n.y).sum()

@@ -254,21 +254,29 @@ fn standing_on_a_slope_friction_holds_the_robot() {
 }
 
 #[test]
-fn unreachable_initial_pose_is_an_error_naming_the_axis() {
+fn a_foot_out_of_reach_is_placed_above_its_block_not_refused() {
     // A 0.4 m block under the right front foot only: that leg cannot shorten
-    // enough to stand on it with the body level.
+    // enough to stand on it with the body level. The plant places the foot
+    // at the nearest reachable length, lifts the body until no foot is below
+    // the terrain and lets it settle onto its feet (not refused).
     let text = format!(
         "{}\n[[terrain.boxes]]\nmin_m = [0.2, 0.0, -0.8]\nmax_m = [0.4, 0.4, -0.5]\n",
         octopus_sim::BUILTIN_SCENARIOS[0].1
     );
     let sc = Scenario::from_toml_str(&text, std::path::Path::new("block")).unwrap();
-    let err = SimRobot::new(&octopus_robot::RobotDescription::octopus3(), &sc).unwrap_err();
-    let msg = err.to_string();
-    assert!(
-        matches!(err, octopus_sim::SimError::InitialPoseOutOfStroke { .. }),
-        "{msg}"
-    );
-    assert!(msg.contains("flat") && msg.contains("leg 4"), "{msg}");
+    let mut sim = SimRobot::new(&octopus_robot::RobotDescription::octopus3(), &sc).unwrap();
+    let targets = sim.ground_truth().actuator_length_m;
+    let mut h = Holder::new(targets);
+    h.run(&mut sim, 1000);
+    let t = sim.ground_truth();
+    // Leg 4 stands on the block; nothing is through the terrain.
+    assert_eq!(t.feet[3].surface, Some(octopus_sim::Surface::BoxTop(0)));
+    assert!(t.feet.iter().all(|f| f.clearance_m > -0.01), "{:?}", t.feet);
+    // With its legs locked, a robot lifted that high by one foot rests on
+    // only two or three feet and may rock: getting all six loaded is the
+    // controller's stand-up's job, not the placement's.
+    let loaded = t.feet.iter().filter(|f| f.is_loaded()).count();
+    assert!(loaded >= 2, "{loaded} loaded feet");
 }
 
 #[test]

@@ -581,3 +581,81 @@ fn fuzz_seed_with_every_fault_kind_loads() {
     let s = Scenario::load(&p).unwrap();
     assert_eq!(s.faults.len(), 5);
 }
+
+#[test]
+fn new_terrain_keys_load_into_the_terrain() {
+    let s = load(&format!(
+        "{MINIMAL}[initial]\nyaw_deg = -45.0\n\
+         [[terrain.patches]]\ncentre_xz_m = [0.0, -3.0]\nangle_deg = -10.0\nlength_m = 2.0\nwidth_m = 4.0\n\
+         [[terrain.ramps]]\nstart_xz_m = [0.0, -1.0]\nangle_deg = 20.0\nlength_m = 2.0\nwidth_m = 3.0\ntop_length_m = 1.0\n\
+         [[terrain.rotated_boxes]]\ncentre_xz_m = [1.0, 1.0]\nsize_m = [0.2, 0.1, 0.4]\nyaw_deg = 10.0\n\
+         [[terrain.friction]]\nmin_xz_m = [-1.0, -1.0]\nmax_xz_m = [1.0, 1.0]\nfriction_coefficient = 0.3\n\
+         [terrain.height_map]\norigin_xz_m = [5.0, 5.0]\ncell_m = 0.25\nheights_m = [[0.0, 0.1], [0.2, 0.3]]\n\
+         [[body_forces]]\nfrom_s = 1.0\nuntil_s = 2.0\nforce_n = [0.0, 0.0, 100.0]\n"
+    ))
+    .unwrap();
+    assert!((s.initial.yaw_rad + 45f64.to_radians()).abs() < 1e-12);
+    // The ramp: a 20 deg patch from z = -1 to -3, then a level top 1 m long;
+    // the later ramp covers the earlier patch where they overlap.
+    let t = &s.terrain;
+    assert_eq!(t.patches.len(), 3);
+    let tan = 20f64.to_radians().tan();
+    assert!((t.height_below(0.0, -2.0) - tan).abs() < 1e-12);
+    assert!((t.height_below(0.0, -3.5) - 2.0 * tan).abs() < 1e-12);
+    // Beside the ramp (|x| > 1.5 m), the wider -10 deg patch: centre at
+    // z = -3, so at z = -3.9 it is 0.9 m further along its (forward)
+    // heading: lower.
+    assert!((t.height_below(1.8, -3.9) + 0.9 * 10f64.to_radians().tan()).abs() < 1e-12);
+    assert_eq!(t.rotated_boxes.len(), 1);
+    assert!((t.rotated_boxes[0].centre_m.y - 0.05).abs() < 1e-12);
+    assert_eq!(t.friction_at(0.0, 0.0, 0.8), 0.3);
+    assert_eq!(t.friction_at(2.0, 0.0, 0.8), 0.8);
+    assert!((t.height_below(5.125, 5.125) - 0.15).abs() < 1e-12);
+    assert_eq!(s.body_forces.len(), 1);
+}
+
+#[test]
+fn new_terrain_keys_are_validated() {
+    invalid(
+        "[initial]\nyaw_deg = 200.0\n",
+        "initial.yaw_deg",
+        "[-180, 180]",
+    );
+    invalid(
+        "[[terrain.patches]]\ncentre_xz_m = [0.0, 0.0]\nangle_deg = 50.0\nlength_m = 1.0\nwidth_m = 1.0\n",
+        "terrain.patches[0].angle_deg",
+        "(-45, 45)",
+    );
+    invalid(
+        "[[terrain.patches]]\ncentre_xz_m = [0.0, 0.0]\nangle_deg = 5.0\nlength_m = 0.0\nwidth_m = 1.0\n",
+        "terrain.patches[0].length_m",
+        "(0, 1000]",
+    );
+    invalid(
+        "[terrain.height_map]\norigin_xz_m = [0.0, 0.0]\ncell_m = 0.5\nheights_m = [[0.0, 0.1], [0.2]]\n",
+        "terrain.height_map.heights_m[1]",
+        "every row must have 2",
+    );
+    invalid(
+        "[terrain.height_map]\norigin_xz_m = [0.0, 0.0]\ncell_m = 0.5\nheights_m = [[0.0, 0.1]]\n",
+        "terrain.height_map.heights_m",
+        "2 to 1024 rows",
+    );
+    invalid(
+        "[[terrain.friction]]\nmin_xz_m = [0.0, 0.0]\nmax_xz_m = [1.0, 1.0]\nfriction_coefficient = -0.1\n",
+        "terrain.friction[0].friction_coefficient",
+        "[0, 3]",
+    );
+    invalid(
+        "[[body_forces]]\nfrom_s = 2.0\nuntil_s = 1.0\nforce_n = [0.0, 0.0, 1.0]\n",
+        "body_forces[0].until_s",
+        "later than from_s",
+    );
+    let many = "[[terrain.rotated_boxes]]\ncentre_xz_m = [0.0, 0.0]\nsize_m = [0.1, 0.1, 0.1]\nyaw_deg = 0.0\n"
+        .repeat(MAX_TERRAIN_ITEMS + 1);
+    invalid(&many, "terrain.rotated_boxes", "at most 256");
+    parse_error(
+        "[[terrain.patches]]\ncentre_xz_m = [0.0, 0.0]\nangle_deg = 5.0\nlength_m = 1.0\nwidth_m = 1.0\ncolour = 1\n",
+        "colour",
+    );
+}
