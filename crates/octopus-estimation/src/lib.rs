@@ -37,6 +37,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod attitude;
 mod calibration;
 mod config;
 mod contact;
@@ -45,6 +46,7 @@ pub mod filter;
 #[cfg(feature = "report")]
 pub mod report;
 
+pub use attitude::{Attitude, AttitudeConfig, AttitudeEstimate, AttitudeEstimator};
 pub use calibration::{Calibration, CalibrationError, config_id};
 pub use config::{
     CalibrationConfig, CompensationConfig, ConfigError, ContactConfig, EstimationConfig,

@@ -143,7 +143,7 @@ pub struct RotatedBox {
 
 impl RotatedBox {
     /// World point into the box's frame (centred, unrotated).
-    fn to_local(&self, p: &Vec3) -> Vec3 {
+    fn local_point(&self, p: &Vec3) -> Vec3 {
         let (s, c) = self.yaw_rad.sin_cos();
         let d = p - self.centre_m;
         // Ry(−yaw)·d.
@@ -151,7 +151,7 @@ impl RotatedBox {
     }
 
     /// Box-frame direction into the world.
-    fn to_world_dir(&self, v: &Vec3) -> Vec3 {
+    fn world_direction(&self, v: &Vec3) -> Vec3 {
         let (s, c) = self.yaw_rad.sin_cos();
         Vec3::new(c * v.x + s * v.z, v.y, -s * v.x + c * v.z)
     }
@@ -340,9 +340,9 @@ impl Terrain {
             return box_touch(&self.boxes[k - 1], c, r);
         }
         let rb = &self.rotated_boxes[k - 1 - self.boxes.len()];
-        box_touch(&rb.local_box(), &rb.to_local(c), r).map(|t| Touch {
+        box_touch(&rb.local_box(), &rb.local_point(c), r).map(|t| Touch {
             depth_m: t.depth_m,
-            normal: rb.to_world_dir(&t.normal),
+            normal: rb.world_direction(&t.normal),
         })
     }
 
@@ -357,7 +357,7 @@ impl Terrain {
             gap = gap.min(box_distance(b, c) - r);
         }
         for rb in &self.rotated_boxes {
-            gap = gap.min(box_distance(&rb.local_box(), &rb.to_local(c)) - r);
+            gap = gap.min(box_distance(&rb.local_box(), &rb.local_point(c)) - r);
         }
         gap
     }
@@ -407,7 +407,7 @@ impl Terrain {
             }
         }
         for rb in &self.rotated_boxes {
-            let l = rb.to_local(&Vec3::new(x, 0.0, z));
+            let l = rb.local_point(&Vec3::new(x, 0.0, z));
             let top = rb.centre_m.y + rb.half_extents_m.y;
             if l.x.abs() <= rb.half_extents_m.x && l.z.abs() <= rb.half_extents_m.z && top > best.0
             {
