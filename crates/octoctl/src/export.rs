@@ -66,7 +66,21 @@ pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
             header.push(format!("leg{leg}_{q}"));
         }
     }
-    for q in ["body_x_m", "body_y_m", "body_z_m"] {
+    for q in [
+        "body_x_m",
+        "body_y_m",
+        "body_z_m",
+        "body_roll_deg",
+        "body_pitch_deg",
+        "body_yaw_deg",
+        "est_roll_deg",
+        "est_pitch_deg",
+        "est_yaw_deg",
+        "est_terrain_roll_deg",
+        "est_terrain_pitch_deg",
+        "est_height_m",
+        "est_stance_mask",
+    ] {
         header.push(q.to_string());
     }
     writeln!(f, "{}", header.join(","))?;
@@ -112,6 +126,21 @@ pub fn run(args: &ExportArgs, out: &mut impl Write) -> Result<()> {
         for i in 0..3 {
             row.push(g(&c.body_position_m, i));
         }
+        let d = |v: &Vec<f64>, i: usize| {
+            v.get(i)
+                .map_or(String::new(), |x| format!("{}", x.to_degrees()))
+        };
+        for i in 0..3 {
+            row.push(d(&c.body_rpy_rad, i));
+        }
+        for i in 0..3 {
+            row.push(d(&c.est_rpy_rad, i));
+        }
+        for i in 0..2 {
+            row.push(d(&c.est_terrain_rp_rad, i));
+        }
+        row.push(format!("{}", c.est_height_m));
+        row.push(c.est_stance_mask.to_string());
         writeln!(f, "{}", row.join(","))?;
     }
     f.flush()?;
@@ -191,6 +220,57 @@ mod tests {
         assert!(said.contains("warning: the log is truncated"), "{said}");
         let rows = std::fs::read_to_string(&csv).unwrap().lines().count();
         assert!(rows > 1 && rows < 5001, "{rows}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn attitude_columns_carry_the_truth_and_the_estimate_in_degrees() {
+        let dir = std::env::temp_dir().join(format!("octoctl-export-att-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("att.mcap");
+        let mut w = LogWriter::create(&log, &BTreeMap::new()).unwrap();
+        let r = CycleRecord {
+            truth: Some(octopus_telemetry::TruthRecord {
+                body_rpy_rad: [0.01, -0.02, 0.5],
+                ..Default::default()
+            }),
+            attitude: octopus_telemetry::AttitudeRecord {
+                rpy_rad: [0.011, -0.019, 0.49],
+                terrain_rp_rad: [0.2, 0.0],
+                height_above_support_m: 0.85,
+                stance_mask: 63,
+                flags: 3,
+            },
+            ..Default::default()
+        };
+        w.write(&r).unwrap();
+        w.finish().unwrap();
+        let csv = dir.join("att.csv");
+        let args = ExportArgs {
+            log,
+            out: Some(csv.clone()),
+        };
+        run(&args, &mut Vec::new()).unwrap();
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let col = |name: &str| -> f64 {
+            let i = header
+                .iter()
+                .position(|h| *h == name)
+                .unwrap_or_else(|| panic!("{name}"));
+            row[i].parse().unwrap()
+        };
+        assert!((col("body_roll_deg") - 0.01f64.to_degrees()).abs() < 1e-9);
+        assert!((col("body_pitch_deg") + 0.02f64.to_degrees()).abs() < 1e-9);
+        assert!((col("body_yaw_deg") - 0.5f64.to_degrees()).abs() < 1e-9);
+        assert!((col("est_roll_deg") - 0.011f64.to_degrees()).abs() < 1e-9);
+        assert!((col("est_pitch_deg") + 0.019f64.to_degrees()).abs() < 1e-9);
+        assert!((col("est_yaw_deg") - 0.49f64.to_degrees()).abs() < 1e-9);
+        assert!((col("est_terrain_roll_deg") - 0.2f64.to_degrees()).abs() < 1e-9);
+        assert_eq!(col("est_height_m"), 0.85);
+        assert_eq!(col("est_stance_mask"), 63.0);
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -136,6 +136,25 @@ pub struct ErrorStats {
     pub max_abs_n: f64,
 }
 
+/// Error of the body attitude estimate against the simulator's truth on one
+/// angle (drives enabled). Yaw has no absolute reference: its error is the
+/// estimate's change since the first sample minus the truth's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AttitudeErrorStats {
+    /// `roll`, `pitch` or `yaw (drift)`.
+    pub angle: &'static str,
+    /// Cycles.
+    pub samples: usize,
+    /// Mean error (deg).
+    pub mean_deg: f64,
+    /// Root mean square error (deg).
+    pub rms_deg: f64,
+    /// Largest |error| (deg).
+    pub max_abs_deg: f64,
+    /// Largest true |angle| seen (deg), for scale.
+    pub max_true_abs_deg: f64,
+}
+
 /// Loop timing from the records.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LoopStats {
@@ -187,6 +206,8 @@ pub struct RunStats {
     pub event_counts: BTreeMap<String, usize>,
     /// Force estimation error against truth (drives enabled only).
     pub force_error: Vec<ErrorStats>,
+    /// Body attitude estimation error against truth (drives enabled only).
+    pub attitude_error: Vec<AttitudeErrorStats>,
     /// Loop timing.
     pub loop_stats: LoopStats,
     /// Time per daemon mode (s).
@@ -320,6 +341,10 @@ pub(crate) struct Analyzer {
     compute_us: Vec<f32>,
     /// Estimated minus true force per axis, stance and swing (N).
     force_error_n: [[Vec<f64>; 2]; 3],
+    /// Per angle (roll, pitch, yaw): (estimate − truth, truth) in degrees.
+    attitude_error_deg: [Vec<(f64, f64)>; 3],
+    /// First (estimated, true) yaw (rad), for the yaw drift.
+    yaw0: Option<(f64, f64)>,
     /// The previous cycle's mode, time and number.
     prev: Option<(u32, f64, u64)>,
     first: Option<(u64, f64)>,
@@ -347,6 +372,8 @@ impl Default for Analyzer {
             wake_latency_us: Vec::new(),
             compute_us: Vec::new(),
             force_error_n: Default::default(),
+            attitude_error_deg: Default::default(),
+            yaw0: None,
             prev: None,
             first: None,
             first_body_m: None,
@@ -419,6 +446,28 @@ impl Analyzer {
                     {
                         self.force_error_n[a][phase].push(e - t);
                     }
+                }
+            }
+        }
+        // Attitude estimate error, drives enabled, truth present.
+        if c.has_truth
+            && c.mode == MODE_ENABLED
+            && c.body_rpy_rad.len() == 3
+            && c.est_rpy_rad.len() == 3
+        {
+            let (e, t) = (&c.est_rpy_rad, &c.body_rpy_rad);
+            let (e0, t0) = *self.yaw0.get_or_insert((e[2], t[2]));
+            let wrap = |a: f64| {
+                (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+            };
+            let pairs = [
+                (e[0] - t[0], t[0]),
+                (e[1] - t[1], t[1]),
+                (wrap((e[2] - e0) - (t[2] - t0)), wrap(t[2] - t0)),
+            ];
+            for (k, (err, tru)) in pairs.into_iter().enumerate() {
+                if err.is_finite() && tru.is_finite() {
+                    self.attitude_error_deg[k].push((err.to_degrees(), tru.to_degrees()));
                 }
             }
         }
@@ -535,6 +584,21 @@ impl Analyzer {
                     s.force_error.push(e);
                 }
             }
+        }
+        for (k, angle) in ["roll", "pitch", "yaw (drift)"].into_iter().enumerate() {
+            let v = std::mem::take(&mut self.attitude_error_deg[k]);
+            if v.is_empty() {
+                continue;
+            }
+            let n = v.len() as f64;
+            s.attitude_error.push(AttitudeErrorStats {
+                angle,
+                samples: v.len(),
+                mean_deg: v.iter().map(|p| p.0).sum::<f64>() / n,
+                rms_deg: (v.iter().map(|p| p.0 * p.0).sum::<f64>() / n).sqrt(),
+                max_abs_deg: v.iter().map(|p| p.0.abs()).fold(0.0, f64::max),
+                max_true_abs_deg: v.iter().map(|p| p.1.abs()).fold(0.0, f64::max),
+            });
         }
         s.loop_stats = LoopStats {
             period_s,

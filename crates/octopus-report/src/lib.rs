@@ -27,8 +27,8 @@ use std::path::{Path, PathBuf};
 use octopus_telemetry::{CycleMsg, EventMsg, LogContents, LogItem, LogReader};
 
 pub use analysis::{
-    ErrorStats, FaultSpan, Latency, LegStats, LoopStats, MATCH_WINDOW_S, MODE_ENABLED,
-    ONSET_SETTLE_S, RunStats, analyze, fault_name, mode_name, phase_name,
+    AttitudeErrorStats, ErrorStats, FaultSpan, Latency, LegStats, LoopStats, MATCH_WINDOW_S,
+    MODE_ENABLED, ONSET_SETTLE_S, RunStats, analyze, fault_name, mode_name, phase_name,
 };
 pub use error::ReportError;
 pub use options::{Axis, ReportOptions, parse_axes, parse_legs};

@@ -140,6 +140,24 @@ pub fn markdown(
     let steps = s.event_counts.get("step_done").copied().unwrap_or(0);
     let _ = writeln!(o, "- tripod steps completed: {steps}\n");
 
+    if !s.attitude_error.is_empty() {
+        let _ = writeln!(
+            o,
+            "## Body attitude estimate\n\nEstimate (foot-force gravity fused with stance-feet \
+             odometry, no IMU) minus the simulator's true attitude, drives enabled. Yaw has no \
+             absolute reference: its row is the drift since the first sample.\n\n\
+             | angle | samples | mean (deg) | RMS (deg) | max abs (deg) | max true abs (deg) |\n\
+             |---|---|---|---|---|---|"
+        );
+        for e in &s.attitude_error {
+            let _ = writeln!(
+                o,
+                "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                e.angle, e.samples, e.mean_deg, e.rms_deg, e.max_abs_deg, e.max_true_abs_deg
+            );
+        }
+        let _ = writeln!(o);
+    }
     let _ = writeln!(o, "## Obstacles climbed\n");
     if s.has_truth {
         let top: Vec<String> = s

@@ -14,7 +14,7 @@ mod schema;
 mod writer;
 
 pub use reader::{LogContents, LogItem, LogReader, ReadError, read_log};
-pub use record::{AXES, CycleRecord, EventRecord, LEGS, MAX_EVENTS, TruthRecord};
+pub use record::{AXES, AttitudeRecord, CycleRecord, EventRecord, LEGS, MAX_EVENTS, TruthRecord};
 pub use ring::{TelemetryConsumer, TelemetryProducer, channel};
 pub use schema::{CycleMsg, EventMsg, file_descriptor_set};
 pub use writer::{CYCLE_TOPIC, EVENT_TOPIC, LogWriter, WriteError};

@@ -37,10 +37,30 @@ pub struct TruthRecord {
     pub contact: [u8; LEGS],
     /// Body origin in the world (m).
     pub body_position_m: [f64; 3],
-    /// Body roll (about z), pitch (about x), yaw (about y) (rad).
+    /// Body roll (about z, right side up > 0), pitch (about x, nose up > 0),
+    /// yaw (about the world y) (rad): R_WB = Ry(yaw)·Rx(pitch)·Rz(roll).
     pub body_rpy_rad: [f64; 3],
     /// True foot positions in the world (m).
     pub foot_position_world_m: [[f64; 3]; LEGS],
+}
+
+/// The controller's body attitude and support estimate for a cycle (no IMU:
+/// from the foot forces and the stance feet; see `octopus_estimation`'s
+/// attitude module). Same angle convention as [`TruthRecord::body_rpy_rad`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AttitudeRecord {
+    /// Estimated body roll, pitch, yaw (rad).
+    pub rpy_rad: [f64; 3],
+    /// Estimated terrain roll and pitch under the robot (rad, yaw-aligned
+    /// level frame).
+    pub terrain_rp_rad: [f64; 2],
+    /// Body origin's height above the stance feet's plane (m).
+    pub height_above_support_m: f64,
+    /// Stance feet used (bit i = leg i + 1).
+    pub stance_mask: u8,
+    /// Bit 0: the force sum corrected this cycle; bit 1: the support plane
+    /// is valid.
+    pub flags: u8,
 }
 
 /// Everything logged for one control cycle.
@@ -90,6 +110,8 @@ pub struct CycleRecord {
     pub dropped: u64,
     /// Simulator ground truth, when simulated.
     pub truth: Option<TruthRecord>,
+    /// Body attitude and support estimate.
+    pub attitude: AttitudeRecord,
 }
 
 impl CycleRecord {

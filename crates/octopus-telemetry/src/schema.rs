@@ -123,6 +123,22 @@ pub struct CycleMsg {
     /// Events that did not fit this cycle.
     #[prost(uint32, tag = "35")]
     pub events_lost: u32,
+    /// Estimated body roll, pitch, yaw (rad), same convention as
+    /// `body_rpy_rad`. (Tags 60-64: the attitude estimate, issue 14.)
+    #[prost(double, repeated, tag = "60")]
+    pub est_rpy_rad: Vec<f64>,
+    /// Estimated terrain roll and pitch under the robot (rad).
+    #[prost(double, repeated, tag = "61")]
+    pub est_terrain_rp_rad: Vec<f64>,
+    /// Estimated body height above the stance feet's plane (m).
+    #[prost(double, tag = "62")]
+    pub est_height_m: f64,
+    /// Stance feet of the attitude estimate (bit i = leg i + 1).
+    #[prost(uint32, tag = "63")]
+    pub est_stance_mask: u32,
+    /// Bit 0: force sum corrected; bit 1: support plane valid.
+    #[prost(uint32, tag = "64")]
+    pub est_attitude_flags: u32,
 }
 
 /// One event.
@@ -182,6 +198,11 @@ pub(crate) const CYCLE_FIELDS: &[(&str, i32, Type, bool)] = &[
     ("true_foot_z_m", 33, Type::Double, true),
     ("dropped", 34, Type::Uint64, false),
     ("events_lost", 35, Type::Uint32, false),
+    ("est_rpy_rad", 60, Type::Double, true),
+    ("est_terrain_rp_rad", 61, Type::Double, true),
+    ("est_height_m", 62, Type::Double, false),
+    ("est_stance_mask", 63, Type::Uint32, false),
+    ("est_attitude_flags", 64, Type::Uint32, false),
 ];
 
 /// (name, tag, type, repeated) of every field of [`EventMsg`].
@@ -324,6 +345,11 @@ mod tests {
             true_foot_z_m: six,
             dropped: 5,
             events_lost: 1,
+            est_rpy_rad: vec![0.01, 0.02, 0.03],
+            est_terrain_rp_rad: vec![0.1, 0.2],
+            est_height_m: 0.85,
+            est_stance_mask: 63,
+            est_attitude_flags: 3,
         };
         let wire = walk(&m.encode_to_vec());
         let set = FileDescriptorSet::decode(file_descriptor_set().as_slice()).unwrap();

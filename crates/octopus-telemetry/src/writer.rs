@@ -212,6 +212,11 @@ fn fill(m: &mut CycleMsg, r: &CycleRecord) {
     m.fault = r.fault as u32;
     m.dropped = r.dropped;
     m.events_lost = r.events_lost as u32;
+    put(&mut m.est_rpy_rad, &r.attitude.rpy_rad);
+    put(&mut m.est_terrain_rp_rad, &r.attitude.terrain_rp_rad);
+    m.est_height_m = r.attitude.height_above_support_m;
+    m.est_stance_mask = r.attitude.stance_mask as u32;
+    m.est_attitude_flags = r.attitude.flags as u32;
     match &r.truth {
         Some(t) => {
             m.has_truth = true;

@@ -73,8 +73,9 @@ impl Backend {
             r.foot_position_world_m[i] = f.position_world_m.into();
         }
         r.body_position_m = t.body_pose.position_m.into();
-        let (roll, pitch, yaw) = t.body_pose.rotation.euler_angles();
-        r.body_rpy_rad = [roll, pitch, yaw];
+        // Roll about the body's z, pitch about its x, yaw about the world y
+        // (the record's convention; nalgebra's euler_angles are about x, y, z).
+        r.body_rpy_rad = t.body_attitude_rad();
         Some(r)
     }
 }

@@ -8,7 +8,10 @@
 
 use octopus_bus::cia402::{Cia402State, ControlWord, Enabler};
 use octopus_bus::{AXIS_COUNT, BusError, BusFeedback, DriveCommand, OperationMode};
-use octopus_estimation::{ContactEstimation, ContactEventKind, EstimationConfig, EstimatorInput};
+use octopus_estimation::{
+    AttitudeConfig, AttitudeEstimate, AttitudeEstimator, ContactEstimation, ContactEventKind,
+    EstimationConfig, EstimatorInput,
+};
 use octopus_gait::{
     ContactFlags, Gait, GaitCommand, GaitConfig, GaitError, GaitEvent, GaitInputs, GaitState,
     LegEvent, LegInput, LegPhase,
@@ -19,7 +22,7 @@ use octopus_safety::{
     BusMonitor, Conditions, DriveReaction, FaultEvent, FaultMachine, FaultState, GaitReaction,
     LegPhaseClass, LegReaction, OverrunMonitor, ResetRefused,
 };
-use octopus_telemetry::{CycleRecord, EventRecord};
+use octopus_telemetry::{AttitudeRecord, CycleRecord, EventRecord};
 
 use crate::link::{CalibrationInfo, ControlCommand, Refusal, Snapshot};
 
@@ -134,6 +137,8 @@ pub struct Controller {
     dt_s: f64,
     estimation: ContactEstimation,
     est_input: EstimatorInput,
+    /// Body attitude and support plane from the force estimate (no IMU).
+    attitude: AttitudeEstimator,
     gait: Gait,
     seeds: Option<[FkSeed; LEG_COUNT]>,
     enablers: [Enabler; AXIS_COUNT],
@@ -239,6 +244,7 @@ impl Controller {
             dt_s,
             estimation: ContactEstimation::new(robot, estimation)?,
             est_input: EstimatorInput::default(),
+            attitude: AttitudeEstimator::new(AttitudeConfig::for_mass(robot.mass.total_mass_kg())),
             gait: Gait::new(robot, gait)?,
             seeds: None,
             enablers: [Enabler::new(); AXIS_COUNT],
@@ -670,6 +676,18 @@ impl Controller {
                 rec.foot_force_n[i] = l.force_body_n.into();
                 self.force_y_n[i] = l.force_body_n.y;
             }
+            let a = self.attitude.update(est);
+            rec.attitude = AttitudeRecord {
+                rpy_rad: [
+                    a.attitude.roll_rad,
+                    a.attitude.pitch_rad,
+                    a.attitude.yaw_rad,
+                ],
+                terrain_rp_rad: [a.terrain.roll_rad, a.terrain.pitch_rad],
+                height_above_support_m: a.height_above_support_m,
+                stance_mask: a.stance_mask,
+                flags: a.force_valid as u8 | (a.support_valid as u8) << 1,
+            };
             for ev in events.iter() {
                 rec.push_event(EventRecord {
                     leg: ev.leg as u8 + 1,
@@ -1038,6 +1056,11 @@ impl Controller {
                 "held"
             }
         })
+    }
+
+    /// The latest body attitude and support estimate.
+    pub fn attitude(&self) -> &AttitudeEstimate {
+        self.attitude.estimate()
     }
 
     /// The state for operators.
