@@ -3,9 +3,9 @@
 //! level and on a slope, while walking on flat ground, and with the body
 //! really tilted. Prints the measured errors (docs/gait-results.md).
 
+use octopus_control::ControlCommand;
 use octopus_scenarios::{Run, default_estimation, default_gait};
 use octopus_sim::Scenario;
-use octopusd::link::ControlCommand;
 
 /// RMS and max |error| (deg) of estimated minus true roll and pitch over
 /// the cycles stepped by `f`.
