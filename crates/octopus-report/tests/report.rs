@@ -463,9 +463,25 @@ fn streaming_the_log_changes_no_number_summary_or_figure() {
         let contents = read_log(log).unwrap();
         let reference = legacy::analyze(&contents);
         assert!(reference.cycles > 0);
-        assert_eq!(analyze(&contents), reference, "{}", log.display());
+        // The legacy analyser predates the attitude estimate (issue 14):
+        // compare everything else.
+        let without_attitude = |mut s: octopus_report::RunStats| {
+            s.attitude_error.clear();
+            s
+        };
+        assert_eq!(
+            without_attitude(analyze(&contents)),
+            reference,
+            "{}",
+            log.display()
+        );
         let streamed = generate(log, &dir.join("streamed"), &opts).unwrap();
-        assert_eq!(streamed.stats, reference, "{}", log.display());
+        assert_eq!(
+            without_attitude(streamed.stats),
+            reference,
+            "{}",
+            log.display()
+        );
         let whole = generate_from(&contents, log, &dir.join("whole"), &opts).unwrap();
         let read = |p: &Path| std::fs::read(p).unwrap();
         assert_eq!(read(&streamed.summary_path), read(&whole.summary_path));
