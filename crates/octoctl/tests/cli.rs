@@ -46,6 +46,7 @@ impl Daemon {
             socket: socket.clone(),
             tcp: None,
             auth_token_file: None,
+            console: None,
             // Not under test here (tests/lease_e2e.rs in octopusd): long
             // enough that a loaded machine cannot expire it between beats.
             lease_timeout_s: 5.0,

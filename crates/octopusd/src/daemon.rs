@@ -21,7 +21,7 @@ use crate::notify::Notifier;
 use crate::operator::Authority;
 use crate::runloop::{LoopParts, spawn};
 use crate::server::{Shared, bind_tcp, bind_unix, load_token, serve_tcp, serve_unix};
-use crate::{bridge, logging};
+use crate::{bridge, console, logging};
 
 /// Which drives to run on.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -66,6 +66,9 @@ pub struct DaemonOptions {
     /// The pre-shared key for a non-loopback TCP listener (a file only its
     /// owner may access, at least 16 bytes).
     pub auth_token_file: Option<PathBuf>,
+    /// The web console's address (`--console`): loopback, or any other
+    /// with `auth_token_file` (then every page must enter the key).
+    pub console: Option<SocketAddr>,
     /// The operator lease's timeout (s, wall clock): the holder must
     /// heartbeat within it, or the link counts as lost.
     pub lease_timeout_s: f64,
@@ -197,6 +200,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
     let est_cfg = estimation_config(opts.estimation.as_deref())?;
     let gait_cfg = gait_config(opts.gait.as_deref())?;
     let safety_cfg = safety_config(opts.safety.as_deref(), &robot)?;
+    let workspace = octopus_gait::Workspace::new(&robot, &gait_cfg);
     let mut metadata = BTreeMap::new();
     metadata.insert("robot".to_string(), robot.name.clone());
     metadata.insert(
@@ -280,12 +284,22 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
     );
     let (producer, consumer) = octopus_telemetry::channel(16_384);
     let dropped = consumer.dropped_counter();
-    let writer = logging::spawn(log_path.clone(), metadata, consumer)?;
+    let live = Arc::new(crate::live::Live::new());
+    let writer = logging::spawn_with_live(
+        log_path.clone(),
+        metadata,
+        consumer,
+        opts.console.map(|_| live.clone()),
+    )?;
 
     let unix = bind_unix(&opts.socket)?;
     let tcp = opts
         .tcp
         .map(|a| bind_tcp(a, token.as_deref()).map(|l| (a, l)))
+        .transpose()?;
+    let console = opts
+        .console
+        .map(|a| console::bind(a, token.as_deref()).map(|l| (a, l)))
         .transpose()?;
     let (ports, side) = bridge::rings();
     let (cmd_tx, cmd_rx) = mpsc::channel();
@@ -298,6 +312,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         stopping: AtomicBool::new(false),
         calibration_file,
         authority,
+        live,
     });
     let dma = DmaLatencyGuard::acquire();
     if let Err(e) = &dma {
@@ -341,7 +356,7 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         let s = shared.clone();
         // Loopback stays key-free (like the Unix socket, reachable only from
         // this machine); any other address needs the key on every connection.
-        let key = token.filter(|_| !addr.ip().is_loopback());
+        let key = token.clone().filter(|_| !addr.ip().is_loopback());
         eprintln!(
             "octopusd: listening on TCP {addr}{}",
             if key.is_some() {
@@ -353,6 +368,23 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
         std::thread::Builder::new()
             .name("octopus-tcp".into())
             .spawn(move || serve_tcp(l, s, key))?;
+    }
+    if let Some((addr, l)) = console {
+        let s = shared.clone();
+        // A configured key is required by the console on every address: a
+        // web page is reachable by any browser tab and process on the machine.
+        let c = Arc::new(console::Console::new(addr, token.clone(), workspace));
+        eprintln!(
+            "octopusd: web console on http://{addr}/{}",
+            if token.is_some() {
+                " (the page asks for the key)"
+            } else {
+                ""
+            }
+        );
+        std::thread::Builder::new()
+            .name("octopus-console".into())
+            .spawn(move || console::serve(l, s, c))?;
     }
     {
         let s = shared.clone();

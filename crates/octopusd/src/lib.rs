@@ -4,15 +4,19 @@
 //!
 //! Threads: the real-time loop ([`runloop`]) talks only through wait-free
 //! rings to the bridge ([`bridge`]), which serves the operator threads
-//! ([`server`]); the log writer ([`logging`]) drains the telemetry ring.
+//! ([`server`]) and the web console ([`console`]); the log writer
+//! ([`logging`]) drains the telemetry ring and feeds the console's live view
+//! ([`live`]).
 #![deny(missing_docs)]
 
 pub mod backend;
 pub mod bridge;
+pub mod console;
 pub mod controller;
 pub mod daemon;
 pub mod demo;
 pub mod link;
+pub mod live;
 pub mod logging;
 pub mod notify;
 pub mod operator;

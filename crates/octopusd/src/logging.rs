@@ -35,7 +35,17 @@ pub struct LogSummary {
 pub fn spawn(
     path: PathBuf,
     metadata: BTreeMap<String, String>,
+    consumer: TelemetryConsumer,
+) -> anyhow::Result<JoinHandle<anyhow::Result<LogSummary>>> {
+    spawn_with_live(path, metadata, consumer, None)
+}
+
+/// [`spawn`], also handing every record to the web console's live view.
+pub fn spawn_with_live(
+    path: PathBuf,
+    metadata: BTreeMap<String, String>,
     mut consumer: TelemetryConsumer,
+    live: Option<std::sync::Arc<crate::live::Live>>,
 ) -> anyhow::Result<JoinHandle<anyhow::Result<LogSummary>>> {
     let mut writer = LogWriter::create(&path, &metadata)?;
     let dump_dir = path.parent().map(PathBuf::from).unwrap_or_default();
@@ -78,6 +88,9 @@ pub fn spawn(
                         gaps += r.cycle.saturating_sub(last + 1);
                     }
                     first_last = Some((first_last.map_or(r.cycle, |f| f.0), r.cycle));
+                    if let Some(live) = &live {
+                        live.record(&r);
+                    }
                     writer.write(&r)?;
                     recorder.push(&r);
                     if let Some(stamp) = trigger.watch(&r)

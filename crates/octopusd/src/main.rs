@@ -81,6 +81,11 @@ struct RunArgs {
     /// needs --auth-token-file.
     #[arg(long)]
     tcp: Option<SocketAddr>,
+    /// Serve the web operator console on this address, e.g. 127.0.0.1:8080
+    /// (open http://127.0.0.1:8080/ in a browser). A non-loopback address
+    /// needs --auth-token-file; with a key the page asks for it.
+    #[arg(long)]
+    console: Option<SocketAddr>,
     /// Pre-shared key for a non-loopback --tcp address: a file of at least
     /// 16 bytes that only its owner may access (mode 0600 or 0400). Every
     /// connection on that listener must send it first (`auth`).
@@ -140,6 +145,7 @@ impl RunArgs {
                 .unwrap_or_else(octopusd::server::default_socket),
             tcp: self.tcp,
             auth_token_file: self.auth_token_file.clone(),
+            console: self.console,
             lease_timeout_s: self.lease_timeout_s,
             rt: RtConfig {
                 fifo_priority: (self.rt_priority > 0).then_some(self.rt_priority),

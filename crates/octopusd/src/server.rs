@@ -45,6 +45,8 @@ pub struct Shared {
     pub calibration_file: Option<(PathBuf, String, String)>,
     /// The operator lease and its deadman.
     pub authority: Authority,
+    /// The live view of the telemetry (the web console's).
+    pub live: Arc<crate::live::Live>,
 }
 
 /// One client connection as the server sees it.
@@ -476,7 +478,10 @@ fn refused(name: &str, e: crate::operator::LeaseRefusal) -> Reply {
     r
 }
 
-fn answer(req: &Request, shared: &Shared, conn: &Conn) -> Reply {
+/// Answers one parsed request on behalf of `conn`: the one dispatch every
+/// operator listener uses (socket, TCP and the web console), applying the
+/// lease, then the loop's own refusals.
+pub fn answer(req: &Request, shared: &Shared, conn: &Conn) -> Reply {
     let name = req.name();
     let auth = &shared.authority;
     match req {
@@ -560,7 +565,10 @@ fn answer(req: &Request, shared: &Shared, conn: &Conn) -> Reply {
         );
     };
     match rx.recv_timeout(Duration::from_secs(2)) {
-        Ok(Ok(())) => Reply::ok(name, None),
+        Ok(Ok(())) => {
+            note_motion(req, shared);
+            Reply::ok(name, None)
+        }
         Ok(Err(r)) => Reply::err(
             name,
             ProtocolError::new(
@@ -576,6 +584,38 @@ fn answer(req: &Request, shared: &Shared, conn: &Conn) -> Reply {
             ),
         ),
     }
+}
+
+/// Notes an accepted walk or turn for the live view (steps asked, where
+/// it started).
+fn note_motion(req: &Request, shared: &Shared) {
+    let start_m = shared
+        .latest
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .body_position_m;
+    let ask = match *req {
+        Request::Walk {
+            steps,
+            stride_m,
+            heading_deg,
+        } => crate::live::MotionAsk {
+            what: "walk",
+            steps: Some(steps),
+            stride_m,
+            angle_deg: heading_deg,
+            start_m,
+        },
+        Request::Turn { angle_deg } => crate::live::MotionAsk {
+            what: "turn",
+            steps: None,
+            stride_m: None,
+            angle_deg,
+            start_m,
+        },
+        _ => return,
+    };
+    shared.live.asked(ask);
 }
 
 /// Default path of the Unix socket, or a per-user one when `/run/octopus`
