@@ -58,8 +58,10 @@ pub const AUTH_TIMEOUT: Duration = Duration::from_secs(60);
 pub const STATE_PERIOD: Duration = Duration::from_millis(100);
 /// Period of our WebSocket pings.
 const PING_PERIOD: Duration = Duration::from_secs(2);
-/// How long one read waits before the connection's thread looks at the state.
-const POLL: Duration = Duration::from_millis(5);
+/// How long one read waits before the connection's thread looks at the
+/// state again (a mode change, e.g. an e-stop, reaches the page this much
+/// after the bridge has it, at most).
+const POLL: Duration = Duration::from_millis(2);
 /// A write that cannot make progress for this long closes the connection.
 const WRITE_TIMEOUT: Duration = Duration::from_secs(2);
 
