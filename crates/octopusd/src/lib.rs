@@ -5,7 +5,9 @@
 //!
 //! Threads: the real-time loop ([`runloop`]) talks only through wait-free
 //! rings to the bridge ([`bridge`]), which serves the operator threads
-//! ([`server`]); the log writer ([`logging`]) drains the telemetry ring.
+//! ([`server`]) and the web console ([`console`]); the log writer
+//! ([`logging`]) drains the telemetry ring and feeds the console's live view
+//! ([`live`]).
 #![deny(missing_docs)]
 
 /// The control cycle lives in its own crate; re-exported under its old path.
@@ -13,9 +15,11 @@ pub use octopus_control::controller;
 
 pub mod backend;
 pub mod bridge;
+pub mod console;
 pub mod daemon;
 pub mod demo;
 pub mod link;
+pub mod live;
 pub mod logging;
 pub mod notify;
 pub mod operator;
