@@ -259,7 +259,7 @@ mod tests {
             log,
             out: Some(csv.clone()),
         };
-        run(&args, &mut Vec::new()).unwrap();
+        run(&args, false, &mut Vec::new()).unwrap();
         let text = std::fs::read_to_string(&csv).unwrap();
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
