@@ -98,6 +98,62 @@ pub enum BusError {
     /// where it can be, so that reporting it does not allocate).
     #[error("{0}")]
     Backend(std::borrow::Cow<'static, str>),
+    /// A bus fault with its full cause (drive, step, AL status code,
+    /// working counter, timeout), e.g. while the bus recovers.
+    #[error("{0}")]
+    Fault(crate::fault::BusFault),
+}
+
+impl BusError {
+    /// The cause as a `Copy` value for status, events and telemetry
+    /// (allocation-free).
+    pub fn cause(&self) -> crate::fault::BusFault {
+        use crate::fault::{BusFault, FaultKind};
+        match self {
+            BusError::Timeout { timeout_us } => BusFault::cyclic(FaultKind::Timeout {
+                timeout_us: *timeout_us,
+            }),
+            BusError::WorkingCounter { expected, got } => {
+                BusFault::cyclic(FaultKind::WorkingCounter {
+                    expected: *expected,
+                    got: *got,
+                })
+            }
+            BusError::LinkDown { .. } => BusFault::cyclic(FaultKind::LinkDown),
+            BusError::DriveBusState {
+                axis,
+                state,
+                al_status_code,
+            } => {
+                let bits = match state.split(' ').next().unwrap_or("") {
+                    "INIT" => 1,
+                    "PRE-OP" => 2,
+                    "BOOT" => 3,
+                    "SAFE-OP" => 4,
+                    "OP" => 8,
+                    _ => 0,
+                };
+                BusFault {
+                    axis: Some(*axis),
+                    ..BusFault::cyclic(FaultKind::AlState {
+                        state: bits,
+                        error: state.ends_with("error"),
+                        al_status_code: Some(*al_status_code),
+                    })
+                }
+            }
+            BusError::RiddenThrough => {
+                BusFault::cyclic(FaultKind::Other("bad cycle ridden through by the backend"))
+            }
+            BusError::Backend(std::borrow::Cow::Borrowed(s)) => {
+                BusFault::cyclic(FaultKind::Other(s))
+            }
+            BusError::Backend(std::borrow::Cow::Owned(_)) => {
+                BusFault::cyclic(FaultKind::Other("backend error (see the log)"))
+            }
+            BusError::Fault(f) => *f,
+        }
+    }
 }
 
 /// A drive backend: simulated robot, EtherCAT segment, …
@@ -143,5 +199,12 @@ pub trait DriveBus {
     /// an error) is true.
     fn feedback_fresh(&self) -> bool {
         true
+    }
+
+    /// The bus's state, counters and last fault for `status` (None:
+    /// backends without a bus of their own, e.g. the simulated robot).
+    /// Must not allocate: called on the real-time path.
+    fn bus_status(&self) -> Option<crate::fault::BusStatus> {
+        None
     }
 }

@@ -9,7 +9,10 @@
 #![deny(missing_docs)]
 
 pub mod cia402;
+pub mod fault;
 mod interface;
+pub mod plausibility;
 
+pub use fault::{BusFault, BusLinkState, BusStatus, FaultKind, Implausible, StartupStep};
 pub use interface::{BusError, BusFeedback, DriveBus, DriveCommand, DriveFeedback, OperationMode};
 pub use octopus_robot::{AXIS_COUNT, AxisId};

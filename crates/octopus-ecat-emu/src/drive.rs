@@ -28,6 +28,37 @@ pub struct DriveConfig {
     pub rated_current_a: f64,
     /// Torque constant (N·m/A): rated torque 0x6076 = Kt · rated current.
     pub torque_constant_nm_per_a: f64,
+    /// Ways this drive departs from the project's reference drive, as
+    /// third-party drives do.
+    pub quirks: DriveQuirks,
+}
+
+/// How an emulated drive departs from the reference drive (all off: the
+/// project's own drive), so that tests can show the backend copes with
+/// drives it was not written against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DriveQuirks {
+    /// 0x1C32/0x1C33 sub-indices 1 and 2 (sync mode, cycle time) are
+    /// read-only, as some vendors' ESI declare them: a write is aborted
+    /// with 0x06010002. The drive then follows SYNC0 on its own once the
+    /// DC unit is configured (its "sync mode" object reads 2 when SYNC0
+    /// runs).
+    pub sync_params_read_only: bool,
+    /// What the drive does with 0x6078 (current actual value).
+    pub current_actual: CurrentActual,
+}
+
+/// How a drive provides 0x6078 (current actual value).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CurrentActual {
+    /// Present, mappable, updated every cycle.
+    #[default]
+    Live,
+    /// The object does not exist (mapping it aborts with 0x06020000,
+    /// reading it too); 0x6077 torque actual carries the load instead.
+    Absent,
+    /// Present and mappable but never updated: reads 0 every cycle.
+    StuckZero,
 }
 
 impl DriveConfig {
@@ -40,6 +71,7 @@ impl DriveConfig {
             counts_per_m: drive.counts_per_m,
             rated_current_a: drive.rated_current_a,
             torque_constant_nm_per_a: drive.torque_constant_nm_per_a,
+            quirks: DriveQuirks::default(),
         }
     }
 }
@@ -108,10 +140,15 @@ impl Drive {
             od.insert(assign, 1, &first.to_le_bytes(), RwPreOp, false);
             od.insert(assign, 2, &0u16.to_le_bytes(), RwPreOp, false);
         }
+        let sync_access = if config.quirks.sync_params_read_only {
+            Ro
+        } else {
+            RwPreOp
+        };
         for sm in [0x1C32u16, 0x1C33] {
             od.insert(sm, 0, &[2], Ro, false);
-            od.insert(sm, 1, &0u16.to_le_bytes(), RwPreOp, false); // free run
-            od.insert(sm, 2, &1_000_000u32.to_le_bytes(), RwPreOp, false);
+            od.insert(sm, 1, &0u16.to_le_bytes(), sync_access, false); // free run
+            od.insert(sm, 2, &1_000_000u32.to_le_bytes(), sync_access, false);
         }
         od.insert(0x603F, 0, &0u16.to_le_bytes(), Ro, true);
         od.insert(0x6040, 0, &0u16.to_le_bytes(), Rw, true);
@@ -126,7 +163,9 @@ impl Drive {
         od.insert(0x6075, 0, &rated_ma.to_le_bytes(), Ro, false);
         od.insert(0x6076, 0, &rated_mnm.to_le_bytes(), Ro, false);
         od.insert(0x6077, 0, &0i16.to_le_bytes(), Ro, true);
-        od.insert(0x6078, 0, &0i16.to_le_bytes(), Ro, true);
+        if config.quirks.current_actual != CurrentActual::Absent {
+            od.insert(0x6078, 0, &0i16.to_le_bytes(), Ro, true);
+        }
         od.insert(0x607A, 0, &0i32.to_le_bytes(), Rw, true);
         od.insert(0x6502, 0, &0x80u32.to_le_bytes(), Ro, false);
         let mut d = Drive {
@@ -311,7 +350,9 @@ impl Drive {
             .set(0x6064, 0, &clamp_i32(fb.position_m * cpm).to_le_bytes());
         self.od
             .set(0x606C, 0, &clamp_i32(fb.velocity_m_s * cpm).to_le_bytes());
-        self.od.set(0x6078, 0, &per_mille.to_le_bytes());
+        if self.config.quirks.current_actual == CurrentActual::Live {
+            self.od.set(0x6078, 0, &per_mille.to_le_bytes());
+        }
         self.od.set(0x6077, 0, &per_mille.to_le_bytes());
         self.od.set(0x603F, 0, &fb.error_code.to_le_bytes());
         self.od.set(0x6061, 0, &[mode]);
@@ -335,6 +376,82 @@ mod tests {
         Drive::new(DriveConfig::from_description(
             &octopus_robot::RobotDescription::octopus3().drive,
         ))
+    }
+
+    fn quirky(quirks: DriveQuirks) -> Drive {
+        let mut c =
+            DriveConfig::from_description(&octopus_robot::RobotDescription::octopus3().drive);
+        c.quirks = quirks;
+        Drive::new(c)
+    }
+
+    #[test]
+    fn read_only_sync_parameters_abort_writes_but_read() {
+        let mut d = quirky(DriveQuirks {
+            sync_params_read_only: true,
+            ..DriveQuirks::default()
+        });
+        // CiA 301 / ETG1000.6: write of a read-only object, 0x06010002.
+        assert_eq!(
+            d.sdo_write(0x1C32, 1, &2u16.to_le_bytes(), true),
+            Err(0x0601_0002)
+        );
+        assert_eq!(
+            d.sdo_write(0x1C32, 2, &1_000_000u32.to_le_bytes(), true),
+            Err(0x0601_0002)
+        );
+        assert_eq!(
+            d.sdo_read(0x1C32, 2),
+            Ok(1_000_000u32.to_le_bytes().to_vec())
+        );
+        // The reference drive takes both in PRE-OP.
+        let mut r = drive();
+        assert_eq!(r.sdo_write(0x1C32, 1, &2u16.to_le_bytes(), true), Ok(()));
+    }
+
+    #[test]
+    fn a_drive_without_current_actual_refuses_to_map_it() {
+        let mut d = quirky(DriveQuirks {
+            current_actual: CurrentActual::Absent,
+            ..DriveQuirks::default()
+        });
+        assert_eq!(d.sdo_read(0x6078, 0), Err(abort::NO_OBJECT));
+        assert_eq!(d.sdo_write(0x1A00, 0, &[0], true), Ok(()));
+        assert_eq!(
+            d.sdo_write(0x1A00, 1, &0x6078_0010u32.to_le_bytes(), true),
+            Err(abort::NO_OBJECT)
+        );
+        // Torque actual is there instead.
+        assert_eq!(
+            d.sdo_write(0x1A00, 1, &0x6077_0010u32.to_le_bytes(), true),
+            Ok(())
+        );
+    }
+
+    #[test]
+    fn a_stuck_current_object_reads_zero_under_load() {
+        let mut d = quirky(DriveQuirks {
+            current_actual: CurrentActual::StuckZero,
+            ..DriveQuirks::default()
+        });
+        let fb = DriveFeedback {
+            current_a: 1.3,
+            ..DriveFeedback::default()
+        };
+        d.apply_feedback(&fb);
+        assert_eq!(d.od.u16(0x6078, 0), 0);
+        // 0x6077 still carries it (per mille of rated current).
+        let rated = d.config.rated_current_a;
+        assert_eq!(
+            d.od.u16(0x6077, 0) as i16,
+            (1.3 / rated * 1000.0).round() as i16
+        );
+        let mut live = drive();
+        live.apply_feedback(&fb);
+        assert_eq!(
+            live.od.u16(0x6078, 0) as i16,
+            (1.3 / rated * 1000.0).round() as i16
+        );
     }
 
     #[test]

@@ -19,7 +19,7 @@ pub mod segment;
 pub mod sii;
 pub mod veth;
 
-pub use drive::DriveConfig;
+pub use drive::{CurrentActual, DriveConfig, DriveQuirks};
 pub use plant::{FaultSwitch, FollowerPlant};
 pub use segment::{Segment, SegmentStats};
 pub use sii::Identity;

@@ -134,6 +134,35 @@ impl Segment {
         Segment::new(configs, plant)
     }
 
+    /// Power-cycles the whole line, as a segment that was switched off and
+    /// on (or whose supply dipped): every device starts again in INIT with
+    /// its power-on registers, default PDO mapping and no DC set-up, so the
+    /// MainDevice must initialise it from scratch. The devices for which
+    /// `present` is false (line positions before the restart) do not come
+    /// back, as a drive that failed to boot or a cable cut behind it: the
+    /// line closes after the last one present. The plant (the robot) keeps
+    /// its state.
+    pub fn power_cycle(&mut self, present: impl Fn(usize) -> bool) {
+        let configs: Vec<DriveConfig> = self
+            .devices
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| present(i))
+            .map(|(_, d)| d.drive.config.clone())
+            .collect();
+        let n = configs.len();
+        self.devices = configs
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| EscDevice::new(c, i))
+            .collect();
+        for (i, d) in self.devices.iter_mut().enumerate() {
+            d.set_line_end(i + 1 == n);
+        }
+        self.last_pdi_sync0_phase_ns = None;
+        self.apply_feedback();
+    }
+
     /// Number of devices.
     pub fn len(&self) -> usize {
         self.devices.len()
@@ -410,6 +439,21 @@ mod tests {
     use crate::al::{AlState, code};
     use crate::layout::{self, reg};
     use crate::plant::FollowerPlant;
+
+    #[test]
+    fn a_power_cycle_restarts_every_device_and_can_lose_one() {
+        let mut s = segment(18);
+        s.device_mut(3)
+            .inject_al_error(AlState::SafeOp, code::SYNC_ERROR);
+        s.power_cycle(|i| i != 7);
+        assert_eq!(s.len(), 17);
+        for i in 0..17 {
+            assert_eq!(s.device(i).al_state(), AlState::Init, "device {i}");
+            assert_eq!(s.device(i).al_error(), None, "device {i}");
+        }
+        s.power_cycle(|_| true);
+        assert_eq!(s.len(), 17);
+    }
 
     fn segment(n: usize) -> Segment {
         let desc = octopus_robot::RobotDescription::octopus3();

@@ -35,6 +35,7 @@ fn bench_transport(bencher: divan::Bencher, tag: &str, open: Opener) {
     let _server = SegmentServer::start(&veth.sub, segment).expect("serve");
     let config = EthercatConfig {
         pdu_timeout_us: 50_000,
+        startup_pdu_timeout_us: 100_000,
         mailbox_timeout_ms: 1_000,
         dc_static_sync_iterations: 100,
         ..EthercatConfig::default()

@@ -1,13 +1,15 @@
 //! The EtherCAT drive bus: start-up (drive map and identity check, PDO
-//! mapping by SDO in PRE-OP, DC SYNC0, SAFE-OP, OP), the 1 kHz cyclic
-//! exchange with working-counter and AL-state checks and per-cycle DC
-//! drift compensation, the bad-cycle budget, AL error acknowledge and
-//! re-initialisation after link loss.
+//! mapping by SDO in PRE-OP per drive model, DC SYNC0 or its fallback,
+//! SAFE-OP, OP), the 1 kHz cyclic exchange with working-counter and
+//! AL-state checks, per-cycle DC drift compensation and the plausibility
+//! check of the feedback, the bad-cycle budget, and recovery (AL error
+//! acknowledge, re-initialisation) on a thread of its own.
 
-use crate::config::{EthercatConfig, PdoEntry};
+use crate::config::{DriveProfile, EthercatConfig, PdoEntry, SyncPolicy};
 use crate::dc::{DcCycle, DcPhaseLock};
-use crate::error::EthercatError;
-use crate::executor::block_on;
+use crate::error::{EthercatError, fault_kind};
+use crate::executor::{block_on, block_on_within};
+use crate::handoff::Handoff;
 use crate::image::ImageLayout;
 use crate::links::{EmulatedLink, LinkFaults, RawSocketLink};
 use crate::transport::{Link, Transport, TransportCounts};
@@ -17,8 +19,10 @@ use ethercrab::{
     SubDeviceState, Timeouts,
 };
 use octopus_bus::cia402::{Cia402State, ControlWord, Enabler};
+use octopus_bus::plausibility::{FeedbackCheck, PlausibilityLimits};
 use octopus_bus::{
-    AXIS_COUNT, AxisId, BusError, BusFeedback, DriveBus, DriveCommand, OperationMode,
+    AXIS_COUNT, AxisId, BusError, BusFault, BusFeedback, BusLinkState, BusStatus, DriveBus,
+    DriveCommand, FaultKind, OperationMode, StartupStep,
 };
 use octopus_ecat_emu::Segment;
 use std::sync::{Arc, Mutex};
@@ -93,6 +97,18 @@ impl Response {
     }
 }
 
+/// AL state bits (0x0130 & 0x0F) of a SubDevice state.
+fn state_bits(s: SubDeviceState) -> u8 {
+    match s {
+        SubDeviceState::Init => 1,
+        SubDeviceState::PreOp => 2,
+        SubDeviceState::Bootstrap => 3,
+        SubDeviceState::SafeOp => 4,
+        SubDeviceState::Op => 8,
+        _ => 0,
+    }
+}
+
 /// Which loop moves the frames.
 enum TransportKind {
     /// Ours (survives link faults).
@@ -145,61 +161,592 @@ pub struct CycleStats {
     pub longest_bad_run: u32,
     /// AL errors acknowledged.
     pub al_acknowledged: u64,
-    /// Re-initialisations done.
+    /// Re-initialisations completed (segment back in OP).
     pub reinits: u64,
+    /// Recovery attempts (acknowledge or re-initialisation) that failed.
+    pub failed_recoveries: u64,
+    /// Cycles the control loop spent outside OP (outages), each answered
+    /// at once with the outage's cause.
+    pub outage_cycles: u64,
+    /// Most frames one exchange sent (1; 2 with a probe in a link loss):
+    /// the control thread never runs start-up or recovery itself.
+    pub max_frames_per_exchange: u32,
 }
 
-/// Pause between start-up attempts: four frame timeouts, 200 ms to 1 s.
+/// Pause between start-up attempts: four start-up frame timeouts, 200 ms
+/// to 1 s.
 fn startup_retry_pause(config: &EthercatConfig) -> Duration {
-    Duration::from_micros(4 * config.pdu_timeout_us)
+    Duration::from_micros(4 * config.startup_pdu_timeout_us)
         .clamp(Duration::from_millis(200), Duration::from_secs(1))
 }
 
 /// Cycles after the bus declared [`BusState::LinkLost`] in which each
 /// exchange first probes whether frames flow again (one frame, at most a
-/// frame timeout). Longer outages fall back to one attempt per 200 ms, so
-/// that a dead segment does not cost the loop a frame timeout every cycle.
+/// cyclic frame timeout). After them recovery goes to the recovery thread.
 pub const PROBE_CYCLES: u32 = 20;
+
+/// Least time between two recovery attempts.
+const RECOVERY_PAUSE: Duration = Duration::from_millis(200);
+
+/// SDO abort codes that say "this drive does not support that", on which
+/// an optional object is skipped with its documented fallback: unsupported
+/// access, read-only, no such object, no such sub-index, value range.
+const NOT_SUPPORTED: [u32; 5] = [
+    0x0601_0000,
+    0x0601_0002,
+    0x0602_0000,
+    0x0609_0011,
+    0x0609_0030,
+];
+
+fn abort_code(e: &ethercrab::error::Error) -> Option<u32> {
+    match e {
+        ethercrab::error::Error::Mailbox(ethercrab::error::MailboxError::Aborted {
+            code, ..
+        }) => Some(u32::from(*code)),
+        _ => None,
+    }
+}
+
+/// What start-up and recovery need; shared by the control thread (first
+/// start-up) and the recovery thread (later ones).
+struct Starter {
+    config: EthercatConfig,
+    profiles: Vec<DriveProfile>,
+    layouts: [ImageLayout; AXIS_COUNT],
+    maindevice: &'static MainDevice<'static>,
+    expected_wkc: u16,
+    interface: Arc<str>,
+    /// Warnings of the last successful start-up (fallbacks taken).
+    warnings: Mutex<Vec<String>>,
+    /// The full text of the last failed recovery attempt (for the log).
+    last_error: Mutex<Option<String>>,
+}
+
+fn bus_err(
+    step: StartupStep,
+    timeout_us: u64,
+) -> impl Fn(ethercrab::error::Error) -> EthercatError {
+    move |e| EthercatError::Bus {
+        during: step.name().to_string(),
+        step: Some(step),
+        kind: fault_kind(&e, timeout_us),
+        position: None,
+        message: e.to_string(),
+    }
+}
+
+impl Starter {
+    fn slot(&self, k: usize) -> (AxisId, u16) {
+        let d = &self.config.drives[k];
+        (d.axis(), d.position)
+    }
+
+    fn err(&self, step: StartupStep) -> impl Fn(ethercrab::error::Error) -> EthercatError {
+        bus_err(step, self.config.startup_pdu_timeout_us)
+    }
+
+    /// One exchange with ethercrab's start-up frame timeout and retries.
+    fn tx_rx_startup(&self, g: &RunningGroup) -> Result<Response, ethercrab::error::Error> {
+        let md = self.maindevice;
+        match g {
+            RunningGroup::Dc(g) => block_on(g.tx_rx(md)).map(Response::Plain),
+            RunningGroup::NoDc(g) => block_on(g.tx_rx(md)).map(Response::Plain),
+        }
+    }
+
+    /// INIT → PRE-OP (check map, map PDOs per drive model, sync mode) →
+    /// SAFE-OP → OP; the warnings name each fallback taken.
+    fn bring_up(&self) -> Result<(RunningGroup, Vec<String>), EthercatError> {
+        let md = self.maindevice;
+        let mut warnings = Vec::new();
+        let mut group: Group<PreOp, NoDc> =
+            block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now))
+                .map_err(self.err(StartupStep::Init))?;
+        self.check_drive_map(&group)?;
+        let mut sync0 = [false; MAX_SUBDEVICES];
+        for k in 0..AXIS_COUNT {
+            let (_, position) = self.slot(k);
+            let dc_capable = self.config.dc_sync0
+                && group
+                    .subdevice(md, position as usize)
+                    .map_err(self.err(StartupStep::DriveMap))?
+                    .dc_support()
+                    .any();
+            sync0[position as usize] = self.configure_drive(&group, k, dc_capable, &mut warnings)?;
+        }
+        let mut any_dc = false;
+        for (position, mut sd) in group.iter_mut(md).enumerate() {
+            if sync0.get(position).copied().unwrap_or(false) {
+                sd.set_dc_sync(DcSync::Sync0);
+                any_dc = true;
+            }
+        }
+        let group =
+            block_on(group.into_pre_op_pdi(md)).map_err(self.err(StartupStep::ProcessData))?;
+        for k in 0..AXIS_COUNT {
+            let (axis, position) = self.slot(k);
+            let sd = group
+                .subdevice(md, position as usize)
+                .map_err(self.err(StartupStep::ProcessData))?;
+            let (o, i) = (sd.outputs_raw().len(), sd.inputs_raw().len());
+            let layout = &self.layouts[k];
+            for (direction, expected, got) in [
+                ("output", layout.out_bytes, o),
+                ("input", layout.in_bytes, i),
+            ] {
+                if expected != got {
+                    return Err(EthercatError::ImageSize {
+                        axis,
+                        position,
+                        direction,
+                        expected,
+                        got,
+                    });
+                }
+            }
+        }
+        let period = Duration::from_secs_f64(self.config.cycle_period_s);
+        let running = if any_dc {
+            let g = block_on(group.configure_dc_sync(
+                md,
+                DcConfiguration {
+                    start_delay: Duration::from_millis(100),
+                    sync0_period: period,
+                    sync0_shift: Duration::ZERO,
+                },
+            ))
+            .map_err(self.err(StartupStep::DcSync))?;
+            let g = block_on(g.into_safe_op(md)).map_err(self.err(StartupStep::SafeOp))?;
+            let g = block_on(g.request_into_op(md)).map_err(self.err(StartupStep::Op))?;
+            RunningGroup::Dc(g)
+        } else {
+            let g = block_on(group.into_safe_op(md)).map_err(self.err(StartupStep::SafeOp))?;
+            let g = block_on(g.request_into_op(md)).map_err(self.err(StartupStep::Op))?;
+            RunningGroup::NoDc(g)
+        };
+        self.wait_all_op(&running)?;
+        Ok((running, warnings))
+    }
+
+    fn check_drive_map(&self, group: &Group<PreOp, NoDc>) -> Result<(), EthercatError> {
+        let md = self.maindevice;
+        let found = group.len();
+        for d in &self.config.drives {
+            if d.position as usize >= found {
+                return Err(EthercatError::MissingDrive {
+                    axis: d.axis(),
+                    position: d.position,
+                    found,
+                });
+            }
+            let sd = group
+                .subdevice(md, d.position as usize)
+                .map_err(self.err(StartupStep::DriveMap))?;
+            let id = sd.identity();
+            if id.vendor_id != d.vendor_id || id.product_id != d.product_code {
+                return Err(EthercatError::WrongIdentity {
+                    axis: d.axis(),
+                    position: d.position,
+                    name: sd.name().to_string(),
+                    vendor_id: id.vendor_id,
+                    product_code: id.product_id,
+                    expected_vendor_id: d.vendor_id,
+                    expected_product_code: d.product_code,
+                });
+            }
+        }
+        for position in 0..found {
+            if !self
+                .config
+                .drives
+                .iter()
+                .any(|d| d.position as usize == position)
+            {
+                let sd = group
+                    .subdevice(md, position)
+                    .map_err(self.err(StartupStep::DriveMap))?;
+                let id = sd.identity();
+                return Err(EthercatError::ExtraDevice {
+                    position: position as u16,
+                    name: sd.name().to_string(),
+                    vendor_id: id.vendor_id,
+                    product_code: id.product_id,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Watchdog, PDO mapping, mode of operation and sync mode of axis
+    /// index `k`'s drive; returns whether it runs on SYNC0.
+    fn configure_drive(
+        &self,
+        group: &Group<PreOp, NoDc>,
+        k: usize,
+        dc_capable: bool,
+        warnings: &mut Vec<String>,
+    ) -> Result<bool, EthercatError> {
+        let md = self.maindevice;
+        let (axis, position) = self.slot(k);
+        let profile = &self.profiles[k];
+        let sd = group
+            .subdevice(md, position as usize)
+            .map_err(self.err(StartupStep::DriveMap))?;
+        let sdo_err = |index: u16, sub: u8, step: StartupStep, action: &'static str| {
+            move |e: ethercrab::error::Error| EthercatError::Sdo {
+                axis,
+                position,
+                action,
+                index,
+                sub,
+                step,
+                code: abort_code(&e),
+                message: e.to_string(),
+            }
+        };
+        macro_rules! w {
+            ($index:expr, $sub:expr, $v:expr, $step:expr) => {
+                block_on(sd.sdo_write($index, $sub, $v))
+                    .map_err(sdo_err($index, $sub, $step, "write"))?
+            };
+        }
+        let map = |assign: u16, pdo: u16, entries: &[PdoEntry]| -> Result<(), EthercatError> {
+            let st = StartupStep::PdoMapping;
+            w!(assign, 0, 0u8, st);
+            w!(pdo, 0, 0u8, st);
+            for (i, e) in entries.iter().enumerate() {
+                w!(pdo, i as u8 + 1, e.mapping_value(), st);
+            }
+            w!(pdo, 0, entries.len() as u8, st);
+            w!(assign, 1, pdo, st);
+            w!(assign, 0, 1u8, st);
+            Ok(())
+        };
+        // SM watchdog: divider 2498 gives 100 µs ticks (25 MHz / 2500).
+        let reg = |r: u16, v: u16| {
+            block_on(sd.register_write(r, v))
+                .map(|_| ())
+                .map_err(|e| EthercatError::Bus {
+                    during: format!("{axis} (bus position {position}) watchdog set-up"),
+                    step: Some(StartupStep::Watchdog),
+                    kind: fault_kind(&e, self.config.startup_pdu_timeout_us),
+                    position: Some(position),
+                    message: e.to_string(),
+                })
+        };
+        reg(0x0400, 2498)?;
+        reg(0x0420, (self.config.sm_watchdog_ms * 10) as u16)?;
+        if !profile.fixed_pdo_mapping {
+            map(0x1C12, 0x1600, &profile.rx_pdo)?;
+            map(0x1C13, 0x1A00, &profile.tx_pdo)?;
+        }
+        // CSP; set by SDO too so drives whose RxPDO lacks 0x6060 are in CSP.
+        w!(
+            0x6060,
+            0,
+            OperationMode::CyclicSyncPosition as i8 as u8,
+            StartupStep::OperationMode
+        );
+        if !dc_capable {
+            return Ok(false);
+        }
+        let cycle_ns = (self.config.cycle_period_s * 1e9).round() as u32;
+        let st = StartupStep::SyncMode;
+        let write_sync = || -> Result<(), ethercrab::error::Error> {
+            // Sync mode 2: synchronised with SYNC0; then the cycle time.
+            block_on(sd.sdo_write(0x1C32, 1, 2u16))?;
+            block_on(sd.sdo_write(0x1C32, 2, cycle_ns))
+        };
+        match profile.sync {
+            SyncPolicy::FreeRun => Ok(false),
+            SyncPolicy::DriveOwn => Ok(true),
+            SyncPolicy::Write => {
+                write_sync().map_err(sdo_err(0x1C32, 1, st, "write"))?;
+                Ok(true)
+            }
+            SyncPolicy::Auto => match write_sync() {
+                Ok(()) => Ok(true),
+                Err(e) if abort_code(&e).is_some_and(|c| NOT_SUPPORTED.contains(&c)) => {
+                    let code = abort_code(&e).unwrap_or(0);
+                    let own = block_on(sd.sdo_read::<u32>(0x1C32, 2));
+                    let (keep, what) = match own {
+                        Ok(c) if c == 0 || c == cycle_ns => (
+                            true,
+                            format!(
+                                "SYNC0 kept with the drive's own cycle parameters (0x1C32:02 reads {c} ns)"
+                            ),
+                        ),
+                        Ok(c) => (
+                            false,
+                            format!(
+                                "its own cycle time 0x1C32:02 = {c} ns differs from the bus cycle {cycle_ns} ns: free run for this drive"
+                            ),
+                        ),
+                        Err(_) => (
+                            false,
+                            "its cycle time cannot be read either: free run for this drive"
+                                .to_string(),
+                        ),
+                    };
+                    warnings.push(format!(
+                        "{axis} (bus position {position}, model {}): sync mode 0x1C32 not writable (abort {code:#010x}: {}); {what}",
+                        profile.model,
+                        octopus_bus::fault::sdo_abort_name(code)
+                    ));
+                    Ok(keep)
+                }
+                Err(e) => Err(sdo_err(0x1C32, 1, st, "write")(e)),
+            },
+        }
+    }
+
+    fn wait_all_op(&self, g: &RunningGroup) -> Result<(), EthercatError> {
+        let deadline =
+            Instant::now() + Duration::from_secs_f64(self.config.state_transition_timeout_s);
+        loop {
+            match self.tx_rx_startup(g) {
+                Ok(r) if r.all_op() => return Ok(()),
+                Ok(_) | Err(ethercrab::error::Error::Timeout(_)) => {}
+                Err(e) => return Err(self.err(StartupStep::Op)(e)),
+            }
+            if Instant::now() > deadline {
+                let (position, s, code) = self.first_not_op(g);
+                return Err(EthercatError::Bus {
+                    during: StartupStep::Op.name().into(),
+                    step: Some(StartupStep::Op),
+                    kind: FaultKind::AlState {
+                        state: (s & 0x0F) as u8,
+                        error: s & 0x10 != 0,
+                        al_status_code: Some(code),
+                    },
+                    position,
+                    message: format!(
+                        "not all drives in OP after {} s",
+                        self.config.state_transition_timeout_s
+                    ),
+                });
+            }
+            std::thread::sleep(Duration::from_secs_f64(self.config.cycle_period_s));
+        }
+    }
+
+    /// AL status (0x0130) and code (0x0134) of the drive at `position`.
+    fn al_status(&self, g: &RunningGroup, position: u16) -> Option<(u16, u16)> {
+        let md = self.maindevice;
+        with_group!(g, g => {
+            let sd = g.subdevice(md, position as usize).ok()?;
+            let s: u16 = block_on(sd.register_read(0x0130u16)).ok()?;
+            let c: u16 = block_on(sd.register_read(0x0134u16)).ok()?;
+            Some((s, c))
+        })
+    }
+
+    /// The first configured drive not in OP (or with its error flag).
+    fn first_not_op(&self, g: &RunningGroup) -> (Option<u16>, u16, u16) {
+        for d in &self.config.drives {
+            if let Some((s, c)) = self.al_status(g, d.position) {
+                if s & 0x0F != OP_STATE || s & 0x10 != 0 {
+                    return (Some(d.position), s, c);
+                }
+            }
+        }
+        (None, 0, 0)
+    }
+
+    /// Acknowledges AL errors and requests OP again for every drive that
+    /// left it; returns how many and the first one's state and code.
+    fn acknowledge_al_errors(
+        &self,
+        g: &RunningGroup,
+    ) -> Result<(u64, Option<BusFault>), EthercatError> {
+        let md = self.maindevice;
+        let mut acked = 0;
+        let mut first = None;
+        for (k, d) in self.config.drives.iter().enumerate() {
+            with_group!(g, g => {
+                let sd = g.subdevice(md, d.position as usize).map_err(self.err(StartupStep::AlAcknowledge))?;
+                let status: u16 = block_on(sd.register_read(0x0130u16)).map_err(self.err(StartupStep::AlAcknowledge))?;
+                if status & 0x0F != OP_STATE || status & 0x10 != 0 {
+                    let code: u16 = block_on(sd.register_read(0x0134u16)).unwrap_or(0);
+                    first.get_or_insert(BusFault {
+                        kind: FaultKind::AlState {
+                            state: (status & 0x0F) as u8,
+                            error: status & 0x10 != 0,
+                            al_status_code: Some(code),
+                        },
+                        axis: AxisId::from_index(k),
+                        position: Some(d.position),
+                        step: None,
+                    });
+                    // ethercrab's group transitions do not set the
+                    // acknowledge bit: write it ourselves, then ask for OP.
+                    let current = status & 0x0F;
+                    block_on(sd.register_write(0x0120u16, current | 0x10)).map_err(self.err(StartupStep::AlAcknowledge))?;
+                    block_on(sd.register_write(0x0120u16, OP_STATE)).map_err(self.err(StartupStep::AlAcknowledge))?;
+                    acked += 1;
+                }
+            });
+        }
+        Ok((acked, first))
+    }
+
+    /// The recovery thread's work on one job: resume if every drive kept
+    /// OP, else acknowledge AL errors, else re-initialise.
+    fn recover(&self, job: Job) -> JobResult {
+        let mut diagnosis = None;
+        if let Some(g) = job.group {
+            match self.tx_rx_startup(&g) {
+                Ok(r) if r.all_op() && r.working_counter() == self.expected_wkc => {
+                    return JobResult {
+                        group: Some(g),
+                        outcome: Ok(Recovered::Resumed),
+                        diagnosis,
+                    };
+                }
+                Ok(r)
+                    if r.working_counter() == self.expected_wkc
+                        && r.states()
+                            .iter()
+                            .all(|s| matches!(s, SubDeviceState::SafeOp | SubDeviceState::Op)) =>
+                {
+                    if let Ok((n, first)) = self.acknowledge_al_errors(&g) {
+                        diagnosis = first;
+                        if self.wait_all_op(&g).is_ok() {
+                            return JobResult {
+                                group: Some(g),
+                                outcome: Ok(Recovered::Acknowledged(n)),
+                                diagnosis,
+                            };
+                        }
+                    }
+                }
+                Ok(_) => {
+                    let (position, s, code) = self.first_not_op(&g);
+                    if position.is_some() {
+                        let k = self.config.drives.iter().position(|d| Some(d.position) == position);
+                        diagnosis = Some(BusFault {
+                            kind: FaultKind::AlState {
+                                state: (s & 0x0F) as u8,
+                                error: s & 0x10 != 0,
+                                al_status_code: Some(code),
+                            },
+                            axis: k.and_then(AxisId::from_index),
+                            position,
+                            step: None,
+                        });
+                    }
+                }
+                Err(_) => {}
+            }
+            // The old group is dropped here, off the real-time thread.
+        }
+        match self.bring_up() {
+            Ok((g, warnings)) => {
+                for w in &warnings {
+                    eprintln!("octopus-ethercat: {}: re-initialisation: warning: {w}", self.interface);
+                }
+                *self.warnings.lock().unwrap_or_else(|e| e.into_inner()) = warnings;
+                JobResult {
+                    group: Some(g),
+                    outcome: Ok(Recovered::Reinitialised),
+                    diagnosis,
+                }
+            }
+            Err(e) => {
+                let text = e.to_string();
+                eprintln!(
+                    "octopus-ethercat: {}: re-initialisation failed: {text}",
+                    self.interface
+                );
+                *self.last_error.lock().unwrap_or_else(|e| e.into_inner()) = Some(text);
+                JobResult {
+                    group: None,
+                    outcome: Err(e.cause()),
+                    diagnosis,
+                }
+            }
+        }
+    }
+}
+
+/// Work for the recovery thread: the group (if the control thread still
+/// had one) to check, acknowledge or replace.
+struct Job {
+    group: Option<RunningGroup>,
+}
+
+enum Recovered {
+    /// Every drive had kept OP.
+    Resumed,
+    /// AL errors acknowledged (how many drives), all back in OP.
+    Acknowledged(u64),
+    /// The segment was initialised from scratch.
+    Reinitialised,
+}
+
+struct JobResult {
+    group: Option<RunningGroup>,
+    outcome: Result<Recovered, BusFault>,
+    /// What the recovery thread read about the fault (AL codes).
+    diagnosis: Option<BusFault>,
+}
+
+/// The recovery thread: waits for jobs until the bus is dropped.
+fn recovery_thread(starter: Arc<Starter>, handoff: Arc<Handoff<Job, JobResult>>) {
+    handoff.register_worker();
+    while !handoff.stopped() {
+        if let Some(job) = handoff.wait_job(Duration::from_millis(100)) {
+            let r = starter.recover(job);
+            handoff.finish(r);
+        }
+    }
+}
 
 /// The EtherCAT backend: a [`DriveBus`] over 18 CiA 402 drives in CSP.
 ///
 /// Start-up ([`open`](Self::open), [`in_process`](Self::in_process)):
 /// INIT → check every configured drive is at its bus position with the
 /// expected vendor/product and nothing else is on the segment → PRE-OP →
-/// SM watchdog, PDO assignment and mapping (0x1C12/0x1C13, 0x1600/0x1A00),
-/// mode 0x6060 = CSP and (with DC) 0x1C32 sync mode by SDO → FMMUs from the
-/// mapping → DC SYNC0 at the cycle → SAFE-OP → OP. Any failure stops
-/// start-up with an [`EthercatError`] naming the drive.
+/// per drive, with its [drive model](crate::config::DriveModel): SM
+/// watchdog, PDO assignment and mapping (0x1C12/0x1C13, 0x1600/0x1A00),
+/// mode 0x6060 = CSP and (with DC) the sync mode 0x1C32 by SDO, with the
+/// model's fallback where the drive refuses it → FMMUs from the mapping →
+/// DC SYNC0 at the cycle → SAFE-OP → OP. Start-up frames have their own
+/// timeout (`startup_pdu_timeout_us`) and are retried
+/// (`startup_frame_retries`); a failed attempt starts over from INIT
+/// (`startup_attempts`). Any failure stops start-up with an
+/// [`EthercatError`] naming the drive and step.
 ///
 /// Each [`exchange`](DriveBus::exchange) sends one frame (LRW of the
 /// process image plus an AL status read of every drive; with DC drift
 /// compensation first an FRMW of the reference clock's system time, see
-/// [`crate::dc`]) and checks it. After start-up it allocates nothing and
-/// takes no lock shared with other threads; its only system calls are
-/// waking the transport thread and waiting for the reply (see
-/// `executor.rs`). With DC, [`cycle_correction_ns`](DriveBus::cycle_correction_ns)
-/// then tells the loop how to move its next wake-up.
-/// Reactions:
+/// [`crate::dc`]) with the cyclic timeout `pdu_timeout_us` and no retry,
+/// and checks it. It allocates nothing, takes no lock shared with other
+/// threads, and its only system calls are waking the transport thread and
+/// waiting for the reply (see `executor.rs`) and, in an outage, waking the
+/// recovery thread. Reactions:
 ///
 /// | event | reaction |
 /// |---|---|
 /// | no reply in `pdu_timeout_us`, or wrong working counter, for at most `bad_cycle_budget` cycles in a row | ride through: `Ok` with the last feedback, counted in [`CycleStats::ridden_through`]; [`feedback_fresh`](DriveBus::feedback_fresh) is false |
-/// | the same, one cycle more | `Err(Timeout / WorkingCounter / LinkDown)`; state [`BusState::LinkLost`]: the controller's safety reaction (its own bad-cycle budget) |
-/// | in `LinkLost`, the next [`PROBE_CYCLES`] cycles | each sends one probe exchange first: if every drive kept OP the bus resumes at once (a burst of lost frames costs only its own cycles; the drives stay enabled), otherwise `Err` |
-/// | a drive not in OP (AL error, e.g. SM watchdog 0x001B) | `Err(DriveBusState)` at once, naming the axis, AL state and code; state [`BusState::DriveNotOperational`] |
+/// | the same, one cycle more | `Err(Timeout / WorkingCounter / LinkDown)`; state [`BusState::LinkLost`] |
+/// | in `LinkLost`, the next [`PROBE_CYCLES`] cycles | each sends one probe exchange first: if every drive kept OP the bus resumes at once (a burst of lost frames costs only its own cycles; the drives stay enabled) |
+/// | a drive not in OP | `Err(Fault(AlState))` at once, naming the axis and its AL state; state [`BusState::DriveNotOperational`]; the recovery thread reads its AL status code |
 /// | late or malformed reply | refused by the transport (counted), frame treated as lost |
-/// | link back / frames flowing again | with `auto_reinit` (default), every 200 ms (and at once when a probe got an answer): continue if all drives kept OP, else acknowledge AL errors and request OP, else re-initialise the segment; drives come back with their power stage off: call [`enable`](Self::enable) |
+/// | outage past the probes, or a drive not in OP | with `auto_reinit` (default) the **recovery thread** (not the control thread) continues if all drives kept OP, else acknowledges AL errors and requests OP, else re-initialises the segment, every 200 ms until it succeeds; meanwhile every exchange returns at once with the cause (`Err(LinkDown)` or `Err(Fault(..))`: drive, step, AL status code, working counter or timeout) and the last feedback. Drives come back with their power stage off: enable again |
+/// | feedback implausible after enabling (see [`octopus_bus::plausibility`]) | `Err(Fault(Implausible))` naming the drive, every cycle until every drive's power stage is off |
 /// | CiA 402 fault in a drive | bus `Ok`; status word and 0x603F tell the controller; [`enable`](Self::enable) resets it once the cause is gone, else fails naming the drive stuck in "fault" |
 ///
 /// SDO calls ([`sdo_read_u32`](Self::sdo_read_u32)) run between cycles and
 /// pause the cyclic exchange while they run: use them in set-up and
 /// diagnostics, not at 1 kHz.
 pub struct EthercatBus {
-    config: EthercatConfig,
-    maindevice: &'static MainDevice<'static>,
+    starter: Arc<Starter>,
+    handoff: Arc<Handoff<Job, JobResult>>,
+    worker: Option<std::thread::JoinHandle<()>>,
     transport: TransportKind,
     group: Option<RunningGroup>,
-    layout: ImageLayout,
     interface: Arc<str>,
     state: BusState,
     last_feedback: BusFeedback,
@@ -207,15 +754,30 @@ pub struct EthercatBus {
     /// Probes left in the current link loss (see [`PROBE_CYCLES`]).
     probes_left: u32,
     stats: CycleStats,
-    expected_wkc: u16,
+    /// When the last recovery attempt ended (paces the next).
     last_recovery: Option<Instant>,
-    bad_axis: Option<AxisId>,
     /// DC drift compensation state (used with a DC group and
     /// `dc_drift_compensation`).
     phase_lock: DcPhaseLock,
     /// DC system time read by the last exchange, not yet used by
     /// [`cycle_correction_ns`](DriveBus::cycle_correction_ns) (ns).
     pending_dc_time_ns: Option<u64>,
+    /// The cause of the current outage (latest known).
+    outage_fault: Option<BusFault>,
+    /// The cause of the last outage or refusal, kept after recovery.
+    last_fault: Option<BusFault>,
+    /// Replies the transport had matched when the outage began.
+    outage_received: u64,
+    /// When the segment answered again in the current outage.
+    answered_at: Option<Instant>,
+    /// Segment answering again → all drives in OP, last recovery (ms).
+    last_recovery_ms: Option<u32>,
+    /// AL state bits per axis from the last cyclic frame.
+    al_state: [u8; AXIS_COUNT],
+    check: FeedbackCheck,
+    implausible: Option<BusFault>,
+    /// Cyclic frames sent by the current exchange.
+    frames_this_cycle: u32,
 }
 
 impl std::fmt::Debug for EthercatBus {
@@ -228,10 +790,12 @@ impl std::fmt::Debug for EthercatBus {
     }
 }
 
-fn bus_err(during: &str) -> impl Fn(ethercrab::error::Error) -> EthercatError + '_ {
-    move |e| EthercatError::Bus {
-        during: during.to_string(),
-        message: e.to_string(),
+impl Drop for EthercatBus {
+    fn drop(&mut self) {
+        self.handoff.stop();
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
     }
 }
 
@@ -333,14 +897,19 @@ impl EthercatBus {
         let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
         let (tx, rx, pdu_loop) = storage.try_split().map_err(|()| EthercatError::Bus {
             during: "setup".into(),
+            step: None,
+            kind: FaultKind::Other("frame storage already in use"),
+            position: None,
             message: "frame storage already in use".into(),
         })?;
         let transport = spawn(tx, rx)?;
+        // ethercrab's timeouts are the start-up ones (with retries); the
+        // cyclic exchange applies its own shorter deadline.
         let maindevice: &'static MainDevice<'static> = Box::leak(Box::new(MainDevice::new(
             pdu_loop,
             Timeouts {
                 state_transition: Duration::from_secs_f64(config.state_transition_timeout_s),
-                pdu: Duration::from_micros(config.pdu_timeout_us),
+                pdu: Duration::from_micros(config.startup_pdu_timeout_us),
                 mailbox_response: Duration::from_millis(config.mailbox_timeout_ms),
                 mailbox_echo: Duration::from_millis(config.mailbox_timeout_ms),
                 eeprom: Duration::from_millis(config.mailbox_timeout_ms),
@@ -348,48 +917,83 @@ impl EthercatBus {
             },
             MainDeviceConfig {
                 dc_static_sync_iterations: config.dc_static_sync_iterations,
-                retry_behaviour: RetryBehaviour::None,
+                retry_behaviour: if config.startup_frame_retries == 0 {
+                    RetryBehaviour::None
+                } else {
+                    RetryBehaviour::Count(config.startup_frame_retries as usize)
+                },
             },
         )));
-        let counts_per_m = config.counts_per_m.unwrap_or(desc.drive.counts_per_m);
-        let layout = ImageLayout::new(&config, counts_per_m);
-        let mut bus = EthercatBus {
+        let profiles: Vec<DriveProfile> = (0..AXIS_COUNT).map(|k| config.profile(k)).collect();
+        let layouts: [ImageLayout; AXIS_COUNT] = std::array::from_fn(|k| {
+            ImageLayout::for_profile(&profiles[k], desc.drive.counts_per_m)
+        });
+        let interface: Arc<str> = interface.into();
+        let (min_m, max_m) = desc
+            .legs
+            .iter()
+            .flat_map(|l| l.geometry.strokes().iter())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+                (lo.min(s.min_m), hi.max(s.max_m))
+            });
+        let limits = PlausibilityLimits::for_actuators(min_m, max_m, desc.drive.peak_current_a);
+        let period_ns = (config.cycle_period_s * 1e9).round() as u64;
+        let lead_ns = config.dc_sync0_lead_us * 1000;
+        let starter = Arc::new(Starter {
             config,
+            profiles,
+            layouts,
             maindevice,
+            expected_wkc: 3 * AXIS_COUNT as u16,
+            interface: interface.clone(),
+            warnings: Mutex::new(Vec::new()),
+            last_error: Mutex::new(None),
+        });
+        let handoff = Arc::new(Handoff::new());
+        let mut bus = EthercatBus {
+            starter: starter.clone(),
+            handoff: handoff.clone(),
+            worker: None,
             transport,
             group: None,
-            layout,
-            interface: interface.into(),
+            interface: interface.clone(),
             state: BusState::LinkLost,
             last_feedback: BusFeedback::default(),
             consecutive_bad: 0,
             stats: CycleStats::default(),
-            expected_wkc: 3 * AXIS_COUNT as u16,
             last_recovery: None,
             probes_left: 0,
-            bad_axis: None,
-            phase_lock: DcPhaseLock::new(1, 0),
+            phase_lock: DcPhaseLock::new(period_ns, lead_ns),
             pending_dc_time_ns: None,
+            outage_fault: None,
+            last_fault: None,
+            outage_received: 0,
+            answered_at: None,
+            last_recovery_ms: None,
+            al_state: [0; AXIS_COUNT],
+            check: FeedbackCheck::new(limits),
+            implausible: None,
+            frames_this_cycle: 0,
         };
-        bus.phase_lock = DcPhaseLock::new(
-            (bus.config.cycle_period_s * 1e9).round() as u64,
-            bus.config.dc_sync0_lead_us * 1000,
-        );
-        // A lost frame during start-up fails that attempt (no per-frame
-        // retries: they would stall the cyclic exchange); start over from
-        // INIT a few times before giving up.
+        // A lost frame is retried by ethercrab; a start-up that still
+        // fails on a timeout starts over from INIT a few times.
         let mut attempt = 1;
         let mut first: Option<String> = None;
         loop {
-            match bus.bring_up() {
-                Ok(()) => return Ok(bus),
-                Err(e) if attempt < bus.config.startup_attempts && e.is_timeout() => {
+            match starter.bring_up() {
+                Ok((g, warnings)) => {
+                    bus.group = Some(g);
+                    bus.state = BusState::Running;
+                    *starter.warnings.lock().unwrap_or_else(|e| e.into_inner()) = warnings;
+                    break;
+                }
+                Err(e) if attempt < starter.config.startup_attempts && e.is_timeout() => {
                     first.get_or_insert_with(|| e.to_string());
                     attempt += 1;
                     // Let replies still in flight arrive (and be refused)
                     // before the next attempt reuses the frame indices: a
                     // late reply must not be taken for a new request's.
-                    std::thread::sleep(startup_retry_pause(&bus.config));
+                    std::thread::sleep(startup_retry_pause(&starter.config));
                 }
                 Err(e) => {
                     let mut e = bus.with_link_counts(e);
@@ -403,6 +1007,17 @@ impl EthercatBus {
                 }
             }
         }
+        let (s, h) = (starter, handoff);
+        bus.worker = Some(
+            std::thread::Builder::new()
+                .name(format!("ecat-recovery-{interface}"))
+                .spawn(move || recovery_thread(s, h))
+                .map_err(|source| EthercatError::Interface {
+                    interface: interface.to_string(),
+                    source,
+                })?,
+        );
+        Ok(bus)
     }
 
     /// Appends the transport's frame counts to a bus error (helps tell a
@@ -418,208 +1033,55 @@ impl EthercatBus {
         e
     }
 
-    fn slot(&self, k: usize) -> (AxisId, u16) {
-        let d = &self.config.drives[k];
-        (d.axis(), d.position)
+    /// The fallbacks the last successful start-up took (e.g. a drive whose
+    /// sync mode object is read-only), one line each, naming the drive.
+    pub fn startup_warnings(&self) -> Vec<String> {
+        self.starter
+            .warnings
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
-    /// Init → PRE-OP (check map, map PDOs) → SAFE-OP → OP.
-    fn bring_up(&mut self) -> Result<(), EthercatError> {
-        self.group = None;
-        // A new SYNC0 start time: the phase is measured afresh.
-        self.phase_lock.reset();
-        self.pending_dc_time_ns = None;
-        let md = self.maindevice;
-        let mut group: Group<PreOp, NoDc> =
-            block_on(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now))
-                .map_err(bus_err("init (INIT -> PRE-OP)"))?;
-        self.check_drive_map(&group)?;
-        let use_dc = self.config.dc_sync0;
-        let mut any_dc = false;
-        if use_dc {
-            for mut sd in group.iter_mut(md) {
-                if sd.dc_support().any() {
-                    sd.set_dc_sync(DcSync::Sync0);
-                    any_dc = true;
-                }
-            }
-        }
-        for k in 0..AXIS_COUNT {
-            self.configure_pdos(&group, k, any_dc)?;
-        }
-        let group =
-            block_on(group.into_pre_op_pdi(md)).map_err(bus_err("process data configuration"))?;
-        for k in 0..AXIS_COUNT {
-            let (axis, position) = self.slot(k);
-            let sd = group
-                .subdevice(md, position as usize)
-                .map_err(bus_err("drive lookup"))?;
-            let (o, i) = (sd.outputs_raw().len(), sd.inputs_raw().len());
-            for (direction, expected, got) in [
-                ("output", self.layout.out_bytes, o),
-                ("input", self.layout.in_bytes, i),
-            ] {
-                if expected != got {
-                    return Err(EthercatError::ImageSize {
-                        axis,
-                        position,
-                        direction,
-                        expected,
-                        got,
-                    });
-                }
-            }
-        }
-        let period = Duration::from_secs_f64(self.config.cycle_period_s);
-        let running = if any_dc {
-            let g = block_on(group.configure_dc_sync(
-                md,
-                DcConfiguration {
-                    start_delay: Duration::from_millis(100),
-                    sync0_period: period,
-                    sync0_shift: Duration::ZERO,
-                },
-            ))
-            .map_err(bus_err("DC SYNC0 configuration"))?;
-            let g = block_on(g.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
-            let g = block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
-            RunningGroup::Dc(g)
-        } else {
-            let g = block_on(group.into_safe_op(md)).map_err(bus_err("PRE-OP -> SAFE-OP"))?;
-            let g = block_on(g.request_into_op(md)).map_err(bus_err("SAFE-OP -> OP"))?;
-            RunningGroup::NoDc(g)
-        };
-        self.group = Some(running);
-        self.wait_all_op()?;
-        self.state = BusState::Running;
-        self.consecutive_bad = 0;
-        Ok(())
+    /// The full text of the last failed recovery attempt (not for the
+    /// real-time path: it copies a string).
+    pub fn last_recovery_error(&self) -> Option<String> {
+        self.starter
+            .last_error
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
-    fn check_drive_map(&self, group: &Group<PreOp, NoDc>) -> Result<(), EthercatError> {
-        let md = self.maindevice;
-        let found = group.len();
-        for d in &self.config.drives {
-            if d.position as usize >= found {
-                return Err(EthercatError::MissingDrive {
-                    axis: d.axis(),
-                    position: d.position,
-                    found,
-                });
-            }
-            let sd = group
-                .subdevice(md, d.position as usize)
-                .map_err(bus_err("drive lookup"))?;
-            let id = sd.identity();
-            if id.vendor_id != d.vendor_id || id.product_id != d.product_code {
-                return Err(EthercatError::WrongIdentity {
-                    axis: d.axis(),
-                    position: d.position,
-                    name: sd.name().to_string(),
-                    vendor_id: id.vendor_id,
-                    product_code: id.product_id,
-                    expected_vendor_id: d.vendor_id,
-                    expected_product_code: d.product_code,
-                });
-            }
-        }
-        for position in 0..found {
-            if !self
-                .config
-                .drives
-                .iter()
-                .any(|d| d.position as usize == position)
-            {
-                let sd = group
-                    .subdevice(md, position)
-                    .map_err(bus_err("drive lookup"))?;
-                let id = sd.identity();
-                return Err(EthercatError::ExtraDevice {
-                    position: position as u16,
-                    name: sd.name().to_string(),
-                    vendor_id: id.vendor_id,
-                    product_code: id.product_id,
-                });
-            }
-        }
-        Ok(())
+    /// Each drive's settings in use (its drive model's or the default).
+    pub fn profiles(&self) -> &[DriveProfile] {
+        &self.starter.profiles
     }
 
-    fn configure_pdos(
-        &self,
-        group: &Group<PreOp, NoDc>,
-        k: usize,
-        dc: bool,
-    ) -> Result<(), EthercatError> {
-        let md = self.maindevice;
-        let (axis, position) = self.slot(k);
-        let sd = group
-            .subdevice(md, position as usize)
-            .map_err(bus_err("drive lookup"))?;
-        let sdo_err = |index: u16, sub: u8| {
-            move |e: ethercrab::error::Error| EthercatError::Sdo {
-                axis,
-                position,
-                action: "write",
-                index,
-                sub,
-                message: e.to_string(),
-            }
-        };
-        macro_rules! w {
-            ($index:expr, $sub:expr, $v:expr) => {
-                block_on(sd.sdo_write($index, $sub, $v)).map_err(sdo_err($index, $sub))?
-            };
-        }
-        let map = |assign: u16, pdo: u16, entries: &[PdoEntry]| -> Result<(), EthercatError> {
-            w!(assign, 0, 0u8);
-            w!(pdo, 0, 0u8);
-            for (i, e) in entries.iter().enumerate() {
-                w!(pdo, i as u8 + 1, e.mapping_value());
-            }
-            w!(pdo, 0, entries.len() as u8);
-            w!(assign, 1, pdo);
-            w!(assign, 0, 1u8);
-            Ok(())
-        };
-        // SM watchdog: divider 2498 gives 100 µs ticks (25 MHz / 2500).
-        let reg = |r: u16, v: u16| {
-            block_on(sd.register_write(r, v))
-                .map(|_| ())
-                .map_err(|e| EthercatError::Bus {
-                    during: format!("{axis} (bus position {position}) watchdog set-up"),
-                    message: e.to_string(),
-                })
-        };
-        reg(0x0400, 2498)?;
-        reg(0x0420, (self.config.sm_watchdog_ms * 10) as u16)?;
-        map(0x1C12, 0x1600, &self.config.rx_pdo)?;
-        map(0x1C13, 0x1A00, &self.config.tx_pdo)?;
-        // CSP; set by SDO too so drives whose RxPDO lacks 0x6060 are in CSP.
-        w!(0x6060, 0, OperationMode::CyclicSyncPosition as i8 as u8);
-        if dc {
-            // Sync mode 2: synchronised with SYNC0.
-            w!(0x1C32, 1, 2u16);
-            w!(0x1C32, 2, (self.config.cycle_period_s * 1e9).round() as u32);
-        }
-        Ok(())
-    }
-
-    /// One cyclic exchange: LRW of the process image plus an AL status
-    /// read of every drive, and with DC drift compensation the FRMW of the
-    /// reference clock's system time first (ethercrab `tx_rx_dc`).
+    /// One cyclic exchange with the cyclic deadline: LRW of the process
+    /// image plus an AL status read of every drive, and with DC drift
+    /// compensation the FRMW of the reference clock's system time first
+    /// (ethercrab `tx_rx_dc`).
     fn tx_rx(&self) -> Result<Response, ethercrab::error::Error> {
-        let md = self.maindevice;
+        let md = self.starter.maindevice;
         let g = self
             .group
             .as_ref()
             .ok_or(ethercrab::error::Error::Internal)?;
+        let within = Duration::from_micros(self.starter.config.pdu_timeout_us);
+        let late = ethercrab::error::Error::Timeout(ethercrab::error::TimeoutError::Pdu);
         match g {
-            RunningGroup::Dc(g) if self.config.dc_drift_compensation => {
-                block_on(g.tx_rx_dc(md)).map(Response::Dc)
+            RunningGroup::Dc(g) if self.starter.config.dc_drift_compensation => {
+                block_on_within(g.tx_rx_dc(md), within)
+                    .unwrap_or(Err(late))
+                    .map(Response::Dc)
             }
-            RunningGroup::Dc(g) => block_on(g.tx_rx(md)).map(Response::Plain),
-            RunningGroup::NoDc(g) => block_on(g.tx_rx(md)).map(Response::Plain),
+            RunningGroup::Dc(g) => block_on_within(g.tx_rx(md), within)
+                .unwrap_or(Err(late))
+                .map(Response::Plain),
+            RunningGroup::NoDc(g) => block_on_within(g.tx_rx(md), within)
+                .unwrap_or(Err(late))
+                .map(Response::Plain),
         }
     }
 
@@ -627,35 +1089,14 @@ impl EthercatBus {
     /// compensation (`dc_sync0` and `dc_drift_compensation` on, and the
     /// drives support DC).
     pub fn dc_compensating(&self) -> bool {
-        self.config.dc_drift_compensation && matches!(self.group, Some(RunningGroup::Dc(_)))
+        self.starter.config.dc_drift_compensation
+            && matches!(self.group, Some(RunningGroup::Dc(_)))
     }
 
     /// The last cycle's DC measurement (frame lead before SYNC0, its error,
     /// the correction), with DC drift compensation.
     pub fn dc_cycle(&self) -> Option<DcCycle> {
         self.phase_lock.last()
-    }
-
-    fn wait_all_op(&mut self) -> Result<(), EthercatError> {
-        let deadline =
-            Instant::now() + Duration::from_secs_f64(self.config.state_transition_timeout_s);
-        loop {
-            match self.tx_rx() {
-                Ok(r) if r.all_op() => return Ok(()),
-                Ok(_) | Err(ethercrab::error::Error::Timeout(_)) => {}
-                Err(e) => return Err(bus_err("SAFE-OP -> OP")(e)),
-            }
-            if Instant::now() > deadline {
-                return Err(EthercatError::Bus {
-                    during: "SAFE-OP -> OP".into(),
-                    message: format!(
-                        "not all drives in OP after {} s",
-                        self.config.state_transition_timeout_s
-                    ),
-                });
-            }
-            std::thread::sleep(Duration::from_secs_f64(self.config.cycle_period_s));
-        }
     }
 
     /// Where the backend is.
@@ -675,7 +1116,18 @@ impl EthercatBus {
 
     /// The configuration in use.
     pub fn config(&self) -> &EthercatConfig {
-        &self.config
+        &self.starter.config
+    }
+
+    /// The cause of the last outage or refusal (kept after recovery).
+    pub fn last_fault(&self) -> Option<BusFault> {
+        self.last_fault
+    }
+
+    /// Time from the segment answering again to every drive in OP at the
+    /// last recovery (ms).
+    pub fn last_recovery_ms(&self) -> Option<u32> {
+        self.last_recovery_ms
     }
 
     /// Reads an object of one axis's drive by SDO (any state; mailbox
@@ -683,6 +1135,35 @@ impl EthercatBus {
     pub fn sdo_read_u32(&self, axis: AxisId, index: u16, sub: u8) -> Result<u32, EthercatError> {
         self.sdo(axis, index, sub, "read", None)
             .map(|v| v.unwrap_or(0))
+    }
+
+    fn not_running(&self, what: &str) -> EthercatError {
+        EthercatError::Bus {
+            during: what.into(),
+            step: None,
+            kind: FaultKind::Other("bus not running"),
+            position: None,
+            message: "bus not running (recovery under way)".into(),
+        }
+    }
+
+    fn sdo_error(
+        axis: AxisId,
+        position: u16,
+        action: &'static str,
+        index: u16,
+        sub: u8,
+    ) -> impl Fn(ethercrab::error::Error) -> EthercatError {
+        move |e| EthercatError::Sdo {
+            axis,
+            position,
+            action,
+            index,
+            sub,
+            step: StartupStep::PdoMapping,
+            code: abort_code(&e),
+            message: e.to_string(),
+        }
     }
 
     /// Reads an `N`-byte object (e.g. a string) of one axis's drive by SDO;
@@ -693,22 +1174,12 @@ impl EthercatBus {
         index: u16,
         sub: u8,
     ) -> Result<[u8; N], EthercatError> {
-        let position = self.config.drives[axis.index()].position;
-        let g = self.group.as_ref().ok_or_else(|| EthercatError::Bus {
-            during: "SDO".into(),
-            message: "bus not running".into(),
-        })?;
-        let md = self.maindevice;
+        let position = self.starter.config.drives[axis.index()].position;
+        let g = self.group.as_ref().ok_or_else(|| self.not_running("SDO"))?;
+        let md = self.starter.maindevice;
         with_group!(g, g => {
-            let sd = g.subdevice(md, position as usize).map_err(bus_err("drive lookup"))?;
-            block_on(sd.sdo_read::<[u8; N]>(index, sub)).map_err(|e| EthercatError::Sdo {
-                axis,
-                position,
-                action: "read",
-                index,
-                sub,
-                message: e.to_string(),
-            })
+            let sd = g.subdevice(md, position as usize).map_err(bus_err(StartupStep::DriveMap, 0))?;
+            block_on(sd.sdo_read::<[u8; N]>(index, sub)).map_err(Self::sdo_error(axis, position, "read", index, sub))
         })
     }
 
@@ -731,22 +1202,12 @@ impl EthercatBus {
         action: &'static str,
         value: Option<u32>,
     ) -> Result<Option<u32>, EthercatError> {
-        let position = self.config.drives[axis.index()].position;
-        let g = self.group.as_ref().ok_or_else(|| EthercatError::Bus {
-            during: "SDO".into(),
-            message: "bus not running".into(),
-        })?;
-        let md = self.maindevice;
-        let err = |e: ethercrab::error::Error| EthercatError::Sdo {
-            axis,
-            position,
-            action,
-            index,
-            sub,
-            message: e.to_string(),
-        };
+        let position = self.starter.config.drives[axis.index()].position;
+        let g = self.group.as_ref().ok_or_else(|| self.not_running("SDO"))?;
+        let md = self.starter.maindevice;
+        let err = Self::sdo_error(axis, position, action, index, sub);
         with_group!(g, g => {
-            let sd = g.subdevice(md, position as usize).map_err(bus_err("drive lookup"))?;
+            let sd = g.subdevice(md, position as usize).map_err(bus_err(StartupStep::DriveMap, 0))?;
             match value {
                 Some(v) => block_on(sd.sdo_write(index, sub, v)).map(|_| None).map_err(err),
                 None => block_on(sd.sdo_read::<u32>(index, sub)).map(Some).map_err(err),
@@ -760,7 +1221,7 @@ impl EthercatBus {
     /// state it is stuck in.
     pub fn enable(&mut self) -> Result<(), EthercatError> {
         let mut enablers = [Enabler::new(); AXIS_COUNT];
-        let timeout_s = self.config.enable_timeout_s;
+        let timeout_s = self.starter.config.enable_timeout_s;
         let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
         let mut fb = self.last_feedback;
         // A fresh reading first, holding where the drives are: a drive
@@ -808,7 +1269,7 @@ impl EthercatBus {
                 });
             }
             self.exchange(&cmds, &mut fb)?;
-            std::thread::sleep(Duration::from_secs_f64(self.config.cycle_period_s));
+            std::thread::sleep(Duration::from_secs_f64(self.starter.config.cycle_period_s));
         }
     }
 
@@ -835,7 +1296,7 @@ impl EthercatBus {
             {
                 return Ok(());
             }
-            std::thread::sleep(Duration::from_secs_f64(self.config.cycle_period_s));
+            std::thread::sleep(Duration::from_secs_f64(self.starter.config.cycle_period_s));
         }
         let i = fb
             .axes
@@ -847,69 +1308,82 @@ impl EthercatBus {
             state: fb.axes[i].status_word.state(),
             status_word: fb.axes[i].status_word.0,
             error_code: fb.axes[i].error_code,
-            timeout_s: cycles as f64 * self.config.cycle_period_s,
+            timeout_s: cycles as f64 * self.starter.config.cycle_period_s,
         })
     }
 
-    /// Tries to return to [`BusState::Running`]: acknowledges AL errors and
-    /// requests OP again for drives that left it, or re-initialises the
-    /// segment after a link loss. Drives come back disabled: the controller
-    /// must run the enable sequence again before the robot moves.
-    pub fn recover(&mut self) -> Result<(), EthercatError> {
-        self.last_recovery = Some(Instant::now());
-        match self.state {
-            BusState::Running => Ok(()),
-            BusState::DriveNotOperational => {
-                if self.acknowledge_al_errors().is_err() {
-                    self.stats.reinits += 1;
-                    return self.bring_up();
+    /// Takes the recovery thread's result, if one is waiting.
+    fn collect_recovery(&mut self) {
+        let Some(r) = self.handoff.take_result() else {
+            return;
+        };
+        let now = Instant::now();
+        self.last_recovery = Some(now);
+        if let Some(d) = r.diagnosis {
+            self.outage_fault = Some(d);
+            self.last_fault = Some(d);
+        }
+        self.group = r.group;
+        match r.outcome {
+            Ok(how) => {
+                match how {
+                    Recovered::Resumed => {}
+                    Recovered::Acknowledged(n) => self.stats.al_acknowledged += n,
+                    Recovered::Reinitialised => {
+                        self.stats.reinits += 1;
+                        // A new SYNC0 start time: the phase is measured afresh.
+                        self.phase_lock.reset();
+                        self.pending_dc_time_ns = None;
+                        self.check.reset();
+                    }
                 }
-                self.wait_all_op()?;
                 self.state = BusState::Running;
                 self.consecutive_bad = 0;
-                Ok(())
+                self.probes_left = 0;
+                let since = self.answered_at.take().unwrap_or(now);
+                let ms = now.duration_since(since).as_millis().min(u32::MAX as u128) as u32;
+                self.last_recovery_ms = Some(ms);
+                self.outage_fault = None;
             }
-            BusState::LinkLost => {
-                if !self.transport.link_up() {
-                    return Err(EthercatError::Exchange(BusError::LinkDown {
-                        interface: self.interface.clone(),
-                    }));
-                }
-                // Frames may flow again: if every drive kept OP, carry on;
-                // if some dropped to SAFE-OP (watchdog), acknowledge; if
-                // the segment does not answer or was reset, re-initialise.
-                match self.tx_rx() {
-                    Ok(r) if r.all_op() && r.working_counter() == self.expected_wkc => {
-                        self.state = BusState::Running;
-                        self.consecutive_bad = 0;
-                        Ok(())
-                    }
-                    Ok(r)
-                        if r.states()
-                            .iter()
-                            .all(|s| matches!(s, SubDeviceState::SafeOp | SubDeviceState::Op)) =>
-                    {
-                        self.state = BusState::DriveNotOperational;
-                        self.recover()
-                    }
-                    _ => {
-                        self.stats.reinits += 1;
-                        let r = self.bring_up();
-                        r.map_err(|e| self.with_link_counts(e))
-                    }
-                }
+            Err(f) => {
+                self.stats.failed_recoveries += 1;
+                self.outage_fault = Some(f);
+                self.last_fault = Some(f);
             }
         }
+    }
+
+    /// Marks when the segment first answered again in this outage.
+    fn note_answers(&mut self) {
+        if self.answered_at.is_none()
+            && self.transport.link_up()
+            && self.transport.stats().received > self.outage_received
+        {
+            self.answered_at = Some(Instant::now());
+        }
+    }
+
+    /// Enters an outage (or a drive-not-operational state) with `cause`.
+    fn begin_outage(&mut self, state: BusState, cause: BusFault) {
+        if self.state == BusState::Running {
+            self.outage_received = self.transport.stats().received;
+            self.answered_at = None;
+        }
+        self.state = state;
+        self.outage_fault = Some(cause);
+        self.last_fault = Some(cause);
     }
 
     /// One exchange in [`BusState::LinkLost`]: back to Running if every
     /// drive answered in OP with the full working counter. Returns whether
     /// the segment answered at all.
     fn probe(&mut self) -> bool {
+        self.frames_this_cycle += 1;
         match self.tx_rx() {
-            Ok(r) if r.all_op() && r.working_counter() == self.expected_wkc => {
+            Ok(r) if r.all_op() && r.working_counter() == self.starter.expected_wkc => {
                 self.state = BusState::Running;
                 self.consecutive_bad = 0;
+                self.outage_fault = None;
                 true
             }
             Ok(_) => true,
@@ -917,56 +1391,24 @@ impl EthercatBus {
         }
     }
 
-    fn acknowledge_al_errors(&mut self) -> Result<(), EthercatError> {
-        let md = self.maindevice;
-        let g = self.group.as_ref().ok_or_else(|| EthercatError::Bus {
-            during: "AL acknowledge".into(),
-            message: "bus not running".into(),
-        })?;
-        let mut acked = 0;
-        for d in &self.config.drives {
-            with_group!(g, g => {
-                let sd = g.subdevice(md, d.position as usize).map_err(bus_err("drive lookup"))?;
-                let status: u16 = block_on(sd.register_read(0x0130u16)).map_err(bus_err("AL status read"))?;
-                if status & 0x0F != OP_STATE || status & 0x10 != 0 {
-                    // ethercrab's group transitions do not set the
-                    // acknowledge bit: write it ourselves, then ask for OP.
-                    let current = status & 0x0F;
-                    block_on(sd.register_write(0x0120u16, current | 0x10)).map_err(bus_err("AL acknowledge"))?;
-                    block_on(sd.register_write(0x0120u16, OP_STATE)).map_err(bus_err("AL request OP"))?;
-                    acked += 1;
-                }
-            });
-        }
-        self.stats.al_acknowledged += acked;
-        Ok(())
-    }
-
-    fn al_status(&self, position: u16) -> (u16, u16) {
-        let md = self.maindevice;
-        let Some(g) = self.group.as_ref() else {
-            return (0, 0);
-        };
-        with_group!(g, g => {
-            let Ok(sd) = g.subdevice(md, position as usize) else { return (0, 0) };
-            let s: u16 = block_on(sd.register_read(0x0130u16)).unwrap_or(0);
-            let c: u16 = block_on(sd.register_read(0x0134u16)).unwrap_or(0);
-            (s, c)
-        })
-    }
-
     fn bad_cycle(&mut self, err: BusError, feedback: &mut BusFeedback) -> Result<(), BusError> {
         self.stats.bad_cycles += 1;
         self.consecutive_bad += 1;
         self.stats.longest_bad_run = self.stats.longest_bad_run.max(self.consecutive_bad);
         *feedback = self.last_feedback;
-        if self.consecutive_bad <= self.config.bad_cycle_budget {
+        if self.consecutive_bad <= self.starter.config.bad_cycle_budget {
             self.stats.ridden_through += 1;
             return Ok(());
         }
-        self.state = BusState::LinkLost;
+        let link_up = self.transport.link_up();
+        let cause = if link_up {
+            err.cause()
+        } else {
+            BusFault::cyclic(FaultKind::LinkDown)
+        };
+        self.begin_outage(BusState::LinkLost, cause);
         self.probes_left = PROBE_CYCLES;
-        if !self.transport.link_up() {
+        if !link_up {
             return Err(BusError::LinkDown {
                 interface: self.interface.clone(),
             });
@@ -974,24 +1416,22 @@ impl EthercatBus {
         Err(err)
     }
 
-    /// The AL state's name, with " + error" when the error flag is set
-    /// (static: used on the real-time path).
-    fn state_name(s: u16) -> &'static str {
-        let error = s & 0x10 != 0;
-        match (s & 0x0F, error) {
-            (1, false) => "INIT",
-            (1, true) => "INIT + error",
-            (2, false) => "PRE-OP",
-            (2, true) => "PRE-OP + error",
-            (3, false) => "BOOT",
-            (3, true) => "BOOT + error",
-            (4, false) => "SAFE-OP",
-            (4, true) => "SAFE-OP + error",
-            (8, false) => "OP",
-            (8, true) => "OP + error",
-            (_, false) => "unknown",
-            (_, true) => "unknown + error",
+    /// The error of a cycle in an outage: link down, the probe's timeout,
+    /// or the outage's cause as the recovery thread last saw it.
+    fn outage_error(&self, silent_probe: bool) -> BusError {
+        if !self.transport.link_up() {
+            return BusError::LinkDown {
+                interface: self.interface.clone(),
+            };
         }
+        if silent_probe {
+            return BusError::Timeout {
+                timeout_us: self.starter.config.pdu_timeout_us,
+            };
+        }
+        BusError::Fault(self.outage_fault.unwrap_or(BusFault::cyclic(FaultKind::Other(
+            "EtherCAT segment not running (recovery under way)",
+        ))))
     }
 }
 
@@ -1002,61 +1442,62 @@ impl DriveBus for EthercatBus {
         feedback: &mut BusFeedback,
     ) -> Result<(), BusError> {
         self.stats.cycles += 1;
-        // Early in a link loss: one probe exchange; resumes if every drive
-        // kept OP, tells whether the segment answers at all.
-        let mut answered = false;
-        let probed = self.config.auto_reinit
-            && self.state == BusState::LinkLost
-            && self.probes_left > 0
-            && self.transport.link_up();
-        if probed {
-            self.probes_left -= 1;
-            answered = self.probe();
-        }
+        self.frames_this_cycle = 0;
+        self.collect_recovery();
+        let auto = self.starter.config.auto_reinit;
         if self.state != BusState::Running {
-            let due = answered
-                || self
-                    .last_recovery
-                    .is_none_or(|t| t.elapsed() > Duration::from_millis(200));
-            // A silent segment early in the loss: keep probing, no re-init.
-            let silent_probe = probed && !answered;
-            if self.config.auto_reinit && due && !silent_probe && self.recover().is_ok() {
-                // Back in OP; continue with this cycle.
-            } else {
-                *feedback = self.last_feedback;
-                return Err(match (self.state, self.bad_axis) {
-                    (BusState::DriveNotOperational, Some(axis)) => {
-                        let (s, code) = self.al_status(self.config.drives[axis.index()].position);
-                        BusError::DriveBusState {
-                            axis,
-                            state: Self::state_name(s),
-                            al_status_code: code,
-                        }
+            // Early in a link loss, with the group still here: one probe
+            // exchange; resumes if every drive kept OP, tells whether the
+            // segment answers at all.
+            let probed = auto
+                && self.state == BusState::LinkLost
+                && self.probes_left > 0
+                && self.group.is_some()
+                && self.handoff.idle()
+                && self.transport.link_up();
+            let mut answered = false;
+            if probed {
+                self.probes_left -= 1;
+                answered = self.probe();
+            }
+            if self.state != BusState::Running {
+                self.stats.outage_cycles += 1;
+                self.stats.max_frames_per_exchange =
+                    self.stats.max_frames_per_exchange.max(self.frames_this_cycle);
+                self.note_answers();
+                let silent_probe = probed && !answered;
+                let due = answered
+                    || self.state == BusState::DriveNotOperational
+                    || self.last_recovery.is_none_or(|t| t.elapsed() > RECOVERY_PAUSE);
+                if auto && due && !silent_probe && self.handoff.idle() && self.transport.link_up()
+                {
+                    // The recovery thread takes the group (if any) and
+                    // gives one back when it is done.
+                    let job = Job {
+                        group: self.group.take(),
+                    };
+                    if let Err(job) = self.handoff.post(job) {
+                        self.group = job.group;
                     }
-                    _ if !self.transport.link_up() => BusError::LinkDown {
-                        interface: self.interface.clone(),
-                    },
-                    // The probe of this cycle got no reply.
-                    _ if silent_probe => BusError::Timeout {
-                        timeout_us: self.config.pdu_timeout_us,
-                    },
-                    _ => BusError::Backend(
-                        "EtherCAT segment not running (re-initialisation pending)".into(),
-                    ),
-                });
+                }
+                *feedback = self.last_feedback;
+                return Err(self.outage_error(silent_probe));
             }
         }
-        let md = self.maindevice;
+        let md = self.starter.maindevice;
         if let Some(g) = self.group.as_ref() {
-            for (k, d) in self.config.drives.iter().enumerate() {
+            for (k, d) in self.starter.config.drives.iter().enumerate() {
                 with_group!(g, g => {
                     if let Ok(sd) = g.subdevice(md, d.position as usize) {
                         let mut out = sd.outputs_raw_mut();
-                        self.layout.encode(&commands[k], self.config.position_offset_m[k], &mut out);
+                        self.starter.layouts[k].encode(&commands[k], self.starter.config.position_offset_m[k], &mut out);
                     }
                 });
             }
         }
+        self.frames_this_cycle += 1;
+        self.stats.max_frames_per_exchange =
+            self.stats.max_frames_per_exchange.max(self.frames_this_cycle);
         let resp = match self.tx_rx() {
             Ok(r) => {
                 self.pending_dc_time_ns = r.dc_system_time_ns();
@@ -1065,62 +1506,98 @@ impl DriveBus for EthercatBus {
             Err(ethercrab::error::Error::Timeout(_)) => {
                 return self.bad_cycle(
                     BusError::Timeout {
-                        timeout_us: self.config.pdu_timeout_us,
+                        timeout_us: self.starter.config.pdu_timeout_us,
                     },
                     feedback,
                 );
             }
-            Err(e) => {
+            Err(_) => {
                 return self.bad_cycle(
-                    BusError::Backend(format!("EtherCAT exchange: {e}").into()),
+                    BusError::Backend(std::borrow::Cow::Borrowed(
+                        "EtherCAT exchange failed (frame refused by the bus library)",
+                    )),
                     feedback,
                 );
             }
         };
+        for (k, d) in self.starter.config.drives.iter().enumerate() {
+            self.al_state[k] = resp
+                .states()
+                .get(d.position as usize)
+                .map_or(0, |s| state_bits(*s));
+        }
         // A drive that is not in OP does not follow its targets: report it
-        // at once (no ride-through).
-        for (k, d) in self.config.drives.iter().enumerate() {
+        // at once (no ride-through); the recovery thread reads its AL code.
+        for (k, d) in self.starter.config.drives.iter().enumerate() {
             let st = resp.states().get(d.position as usize).copied();
             if st != Some(SubDeviceState::Op) {
-                let axis = AxisId::from_index(k).expect("index < 18");
-                self.state = BusState::DriveNotOperational;
-                self.bad_axis = Some(axis);
-                self.last_recovery = Some(Instant::now());
-                let (s, code) = self.al_status(d.position);
+                let cause = BusFault {
+                    kind: FaultKind::AlState {
+                        state: st.map_or(0, state_bits),
+                        error: false,
+                        al_status_code: None,
+                    },
+                    axis: AxisId::from_index(k),
+                    position: Some(d.position),
+                    step: None,
+                };
+                self.begin_outage(BusState::DriveNotOperational, cause);
                 *feedback = self.last_feedback;
-                return Err(BusError::DriveBusState {
-                    axis,
-                    state: Self::state_name(s),
-                    al_status_code: code,
-                });
+                return Err(BusError::Fault(cause));
             }
         }
-        if resp.working_counter() != self.expected_wkc {
+        if resp.working_counter() != self.starter.expected_wkc {
             return self.bad_cycle(
                 BusError::WorkingCounter {
-                    expected: self.expected_wkc,
+                    expected: self.starter.expected_wkc,
                     got: resp.working_counter(),
                 },
                 feedback,
             );
         }
         if let Some(g) = self.group.as_ref() {
-            for (k, d) in self.config.drives.iter().enumerate() {
+            for (k, d) in self.starter.config.drives.iter().enumerate() {
                 with_group!(g, g => {
                     if let Ok(sd) = g.subdevice(md, d.position as usize) {
                         let inp = sd.inputs_raw();
-                        feedback.axes[k] = self.layout.decode(&inp, self.config.position_offset_m[k]);
+                        feedback.axes[k] = self.starter.layouts[k].decode(&inp, self.starter.config.position_offset_m[k]);
                     }
                 });
             }
         }
         self.last_feedback = *feedback;
         self.consecutive_bad = 0;
+        if self.starter.config.plausibility_check {
+            if let Some(f) = self.implausible {
+                // Held until every power stage is off: then judged afresh.
+                if feedback
+                    .axes
+                    .iter()
+                    .all(|a| !a.status_word.state().power_stage_on())
+                {
+                    self.implausible = None;
+                    self.check.reset();
+                } else {
+                    return Err(BusError::Fault(f));
+                }
+            }
+            if let Err((axis, why)) = self.check.observe(commands, feedback) {
+                let f = BusFault {
+                    kind: FaultKind::Implausible(why),
+                    axis: Some(axis),
+                    position: Some(self.starter.config.drives[axis.index()].position),
+                    step: None,
+                };
+                self.implausible = Some(f);
+                self.last_fault = Some(f);
+                return Err(BusError::Fault(f));
+            }
+        }
         Ok(())
     }
 
     fn cycle_period_s(&self) -> f64 {
-        self.config.cycle_period_s
+        self.starter.config.cycle_period_s
     }
 
     /// With DC drift compensation: the move of the next wake-up that keeps
@@ -1138,5 +1615,25 @@ impl DriveBus for EthercatBus {
     /// good cycle's) until the next good exchange.
     fn feedback_fresh(&self) -> bool {
         self.consecutive_bad == 0
+    }
+
+    fn bus_status(&self) -> Option<BusStatus> {
+        let state = match self.state {
+            BusState::Running if self.consecutive_bad > 0 => BusLinkState::RidingThrough,
+            BusState::Running => BusLinkState::Running,
+            _ if self.starter.config.auto_reinit => BusLinkState::Recovering,
+            _ => BusLinkState::Down,
+        };
+        Some(BusStatus {
+            state,
+            cycles: self.stats.cycles,
+            bad_cycles: self.stats.bad_cycles,
+            reinits: self.stats.reinits,
+            failed_recoveries: self.stats.failed_recoveries,
+            late_replies: self.transport.stats().rejected,
+            last_fault: self.last_fault,
+            last_recovery_ms: self.last_recovery_ms,
+            al_state: self.al_state,
+        })
     }
 }

@@ -76,6 +76,87 @@ impl DriveSlot {
     }
 }
 
+/// How start-up sets a drive's sync mode (0x1C32/0x1C33).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SyncPolicy {
+    /// Write sync mode 2 (SYNC0) and the cycle time; if the drive aborts
+    /// that as not supported (read-only 0x06010002, no such object or
+    /// sub-index), read its own cycle time: equal to ours (or 0, not
+    /// reported), keep SYNC0 with the drive's own parameters; different,
+    /// run that drive in free run. Either way with a warning naming it.
+    #[default]
+    Auto,
+    /// Write sync mode and cycle time; an abort stops start-up.
+    Write,
+    /// Do not touch 0x1C32/0x1C33: SYNC0 is configured in the ESC and the
+    /// drive follows it with its own parameters (drives whose ESI makes
+    /// the objects read-only).
+    DriveOwn,
+    /// No SYNC0 for this drive: free run, outputs taken when the frame
+    /// passes.
+    FreeRun,
+}
+
+/// A drive model: how drives with one vendor ID and product code are
+/// talked to. A `[[ethercat.drive_model]]` table; drives whose identity
+/// matches none use the top-level mapping and scaling.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveModel {
+    /// A name for messages ("generic CiA 402 servo").
+    pub name: String,
+    /// Vendor ID (0x1018:01).
+    pub vendor_id: u32,
+    /// Product code (0x1018:02).
+    pub product_code: u32,
+    /// RxPDO 0x1600 entries; omitted: the top-level `rx_pdo`.
+    #[serde(default)]
+    pub rx_pdo: Option<Vec<PdoEntry>>,
+    /// TxPDO 0x1A00 entries; omitted: the top-level `tx_pdo`.
+    #[serde(default)]
+    pub tx_pdo: Option<Vec<PdoEntry>>,
+    /// Counts per metre; omitted: top-level / robot description.
+    #[serde(default)]
+    pub counts_per_m: Option<f64>,
+    /// Which object carries the current; omitted: top-level.
+    #[serde(default)]
+    pub current_source: Option<CurrentSource>,
+    /// Amperes per unit of the current object; omitted: top-level.
+    #[serde(default)]
+    pub current_scale_a_per_unit: Option<f64>,
+    /// How to set the sync mode.
+    #[serde(default)]
+    pub sync: SyncPolicy,
+    /// The drive's RxPDO mapping is fixed (mapping objects read-only):
+    /// start-up only checks the process image size against the mapping
+    /// given here instead of writing it.
+    #[serde(default)]
+    pub fixed_pdo_mapping: bool,
+}
+
+/// What start-up uses for one drive: its model's settings or the
+/// top-level ones.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveProfile {
+    /// The model's name, or "default".
+    pub model: String,
+    /// RxPDO entries.
+    pub rx_pdo: Vec<PdoEntry>,
+    /// TxPDO entries.
+    pub tx_pdo: Vec<PdoEntry>,
+    /// Counts per metre (None: the robot description's).
+    pub counts_per_m: Option<f64>,
+    /// Current object.
+    pub current_source: CurrentSource,
+    /// Amperes per unit.
+    pub current_scale_a_per_unit: f64,
+    /// Sync mode policy.
+    pub sync: SyncPolicy,
+    /// Mapping fixed by the drive.
+    pub fixed_pdo_mapping: bool,
+}
+
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -113,9 +194,17 @@ pub enum ConfigError {
 pub struct EthercatConfig {
     /// Control period (s). The robot runs at 1 kHz.
     pub cycle_period_s: f64,
-    /// Reply timeout of one bus frame (µs). Default 900: a reply later than
-    /// 0.9 of a 1 kHz cycle counts as lost.
+    /// Reply timeout of one cyclic frame (µs). Default 900: a reply later
+    /// than 0.9 of a 1 kHz cycle counts as lost. Cyclic frames are never
+    /// retried: the next cycle is the retry.
     pub pdu_timeout_us: u64,
+    /// Reply timeout of one frame during start-up and recovery (µs):
+    /// EEPROM, register, mailbox and state-change frames. Default 20 000:
+    /// drives busy with their own start-up answer 1 to 8 ms late.
+    pub startup_pdu_timeout_us: u64,
+    /// Times a start-up, recovery or mailbox frame is sent again after its
+    /// timeout before the step fails.
+    pub startup_frame_retries: u32,
     /// Timeout of each AL state transition at start-up (s).
     pub state_transition_timeout_s: f64,
     /// Timeout of mailbox (SDO) replies (ms).
@@ -163,6 +252,11 @@ pub struct EthercatConfig {
     pub transport_rt_priority: u8,
     /// Re-initialise the segment automatically once the link is back.
     pub auto_reinit: bool,
+    /// Judge every drive's feedback after enabling (status word, position
+    /// in range and following, current in range and live once the drive
+    /// moved under load; see `octopus_bus::plausibility`) and refuse the
+    /// bus, naming the drive, when it fails.
+    pub plausibility_check: bool,
     /// Position scaling (counts per metre); None: the robot description's.
     pub counts_per_m: Option<f64>,
     /// Actuator length at zero counts (m), per axis index.
@@ -181,6 +275,9 @@ pub struct EthercatConfig {
     /// emulated drive's identity; the real drives' identity must be set
     /// here (the robot's drive model is not published).
     pub drives: Vec<DriveSlot>,
+    /// Drive models by vendor/product (`[[ethercat.drive_model]]`): PDO
+    /// map, scales, current source and quirks of drives we did not write.
+    pub drive_model: Vec<DriveModel>,
 }
 
 /// The default outputs: control word, target position, mode of operation.
@@ -204,6 +301,8 @@ impl Default for EthercatConfig {
         EthercatConfig {
             cycle_period_s: 0.001,
             pdu_timeout_us: 900,
+            startup_pdu_timeout_us: 20_000,
+            startup_frame_retries: 3,
             state_transition_timeout_s: 5.0,
             mailbox_timeout_ms: 100,
             startup_attempts: 3,
@@ -216,6 +315,7 @@ impl Default for EthercatConfig {
             dc_sync0_lead_us: 250,
             transport_rt_priority: 80,
             auto_reinit: true,
+            plausibility_check: true,
             counts_per_m: None,
             position_offset_m: [0.0; AXIS_COUNT],
             current_source: CurrentSource::CurrentActual,
@@ -231,6 +331,7 @@ impl Default for EthercatConfig {
                     product_code: 0x0000_0402,
                 })
                 .collect(),
+            drive_model: Vec::new(),
         }
     }
 }
@@ -242,6 +343,40 @@ struct File {
 }
 
 impl EthercatConfig {
+    /// The settings start-up uses for axis index `k`'s drive: those of the
+    /// drive model matching its configured identity, else the top-level.
+    pub fn profile(&self, k: usize) -> DriveProfile {
+        let d = &self.drives[k];
+        match self
+            .drive_model
+            .iter()
+            .find(|m| m.vendor_id == d.vendor_id && m.product_code == d.product_code)
+        {
+            Some(m) => DriveProfile {
+                model: m.name.clone(),
+                rx_pdo: m.rx_pdo.clone().unwrap_or_else(|| self.rx_pdo.clone()),
+                tx_pdo: m.tx_pdo.clone().unwrap_or_else(|| self.tx_pdo.clone()),
+                counts_per_m: m.counts_per_m.or(self.counts_per_m),
+                current_source: m.current_source.unwrap_or(self.current_source),
+                current_scale_a_per_unit: m
+                    .current_scale_a_per_unit
+                    .unwrap_or(self.current_scale_a_per_unit),
+                sync: m.sync,
+                fixed_pdo_mapping: m.fixed_pdo_mapping,
+            },
+            None => DriveProfile {
+                model: "default".into(),
+                rx_pdo: self.rx_pdo.clone(),
+                tx_pdo: self.tx_pdo.clone(),
+                counts_per_m: self.counts_per_m,
+                current_source: self.current_source,
+                current_scale_a_per_unit: self.current_scale_a_per_unit,
+                sync: SyncPolicy::Auto,
+                fixed_pdo_mapping: false,
+            },
+        }
+    }
+
     /// Loads the `[ethercat]` table of a TOML file (missing keys: defaults).
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let file = path.display().to_string();
@@ -347,32 +482,105 @@ impl EthercatConfig {
                 ));
             }
         }
-        let need = |list: &[PdoEntry], index: u16, key: &str| {
-            if list.iter().any(|e| e.index == index) {
-                Ok(())
-            } else {
-                Err(bad(key, format!("must map object {index:#06x}")))
+        if self.startup_pdu_timeout_us < self.pdu_timeout_us {
+            // ethercrab resends a frame after the start-up timeout: within
+            // the cyclic deadline that would resend cyclic frames.
+            return Err(bad(
+                "startup_pdu_timeout_us",
+                format!(
+                    "{} is less than pdu_timeout_us ({}): start-up frames must wait at least as long as cyclic ones",
+                    self.startup_pdu_timeout_us, self.pdu_timeout_us
+                ),
+            ));
+        }
+        if self.startup_frame_retries > 100 {
+            return Err(bad(
+                "startup_frame_retries",
+                format!("{} is more than 100", self.startup_frame_retries),
+            ));
+        }
+        if self.drive_model.len() > 64 {
+            return Err(bad(
+                "drive_model",
+                format!("{} models listed, at most 64", self.drive_model.len()),
+            ));
+        }
+        let mut ids = std::collections::BTreeSet::new();
+        for (i, m) in self.drive_model.iter().enumerate() {
+            let key = format!("drive_model[{i}]");
+            if !ids.insert((m.vendor_id, m.product_code)) {
+                return Err(bad(
+                    &key,
+                    format!(
+                        "vendor {:#010x} product {:#010x} has a model already",
+                        m.vendor_id, m.product_code
+                    ),
+                ));
             }
-        };
-        need(&self.rx_pdo, 0x6040, "rx_pdo")?;
-        need(&self.rx_pdo, 0x607A, "rx_pdo")?;
-        need(&self.tx_pdo, 0x6041, "tx_pdo")?;
-        need(&self.tx_pdo, 0x6064, "tx_pdo")?;
-        for (key, list) in [("rx_pdo", &self.rx_pdo), ("tx_pdo", &self.tx_pdo)] {
-            for e in list.iter() {
-                if e.bits % 8 != 0 || e.bits == 0 {
+            if let Some(s) = m.current_scale_a_per_unit {
+                if !(s.is_finite() && s != 0.0) {
                     return Err(bad(
-                        key,
-                        format!(
-                            "{:#06x}:{} has {} bits; only whole bytes are supported",
-                            e.index, e.sub, e.bits
-                        ),
+                        &format!("{key}.current_scale_a_per_unit"),
+                        "must be finite and non-zero".into(),
+                    ));
+                }
+            }
+            if let Some(c) = m.counts_per_m {
+                if !(c.is_finite() && c > 0.0) {
+                    return Err(bad(
+                        &format!("{key}.counts_per_m"),
+                        format!("{c} must be finite and > 0"),
                     ));
                 }
             }
         }
+        check_mapping(&self.rx_pdo, &self.tx_pdo, "", &bad)?;
+        for (i, m) in self.drive_model.iter().enumerate() {
+            let rx = m.rx_pdo.as_deref().unwrap_or(&self.rx_pdo);
+            let tx = m.tx_pdo.as_deref().unwrap_or(&self.tx_pdo);
+            check_mapping(rx, tx, &format!("drive_model[{i}]."), &bad)?;
+        }
         Ok(())
     }
+}
+
+/// The mapping rules: required objects mapped, whole bytes, bounded.
+fn check_mapping(
+    rx: &[PdoEntry],
+    tx: &[PdoEntry],
+    prefix: &str,
+    bad: &dyn Fn(&str, String) -> ConfigError,
+) -> Result<(), ConfigError> {
+    let rx_key = format!("{prefix}rx_pdo");
+    let tx_key = format!("{prefix}tx_pdo");
+    let need = |list: &[PdoEntry], index: u16, key: &str| {
+        if list.iter().any(|e| e.index == index) {
+            Ok(())
+        } else {
+            Err(bad(key, format!("must map object {index:#06x}")))
+        }
+    };
+    need(rx, 0x6040, &rx_key)?;
+    need(rx, 0x607A, &rx_key)?;
+    need(tx, 0x6041, &tx_key)?;
+    need(tx, 0x6064, &tx_key)?;
+    for (key, list) in [(&rx_key, rx), (&tx_key, tx)] {
+        if list.len() > 32 {
+            return Err(bad(key, format!("{} entries, at most 32", list.len())));
+        }
+        for e in list.iter() {
+            if e.bits % 8 != 0 || e.bits == 0 || e.bits > 64 {
+                return Err(bad(
+                    key,
+                    format!(
+                        "{:#06x}:{} has {} bits; only whole bytes up to 64 bits are supported",
+                        e.index, e.sub, e.bits
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -429,6 +637,56 @@ mod tests {
         )
         .unwrap();
         assert_eq!(c, EthercatConfig::default());
+    }
+
+    #[test]
+    fn the_shipped_drive_profiles_load_and_resolve_per_drive() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/ethercat/");
+        let emu = EthercatConfig::load(Path::new(&format!("{dir}emulator.toml"))).unwrap();
+        let p = emu.profile(4);
+        assert_eq!(p.model, "octopus emulated CSP drive (OCT-CSP-402)");
+        assert_eq!(p.tx_pdo, DEFAULT_TX_PDO.to_vec());
+        assert_eq!(p.current_source, CurrentSource::CurrentActual);
+        let gen = EthercatConfig::load(Path::new(&format!("{dir}generic-cia402.toml"))).unwrap();
+        let p = gen.profile(17);
+        assert_eq!(p.model, "generic CiA 402 servo");
+        assert_eq!(p.current_source, CurrentSource::TorqueActual);
+        assert!(p.tx_pdo.iter().any(|e| e.index == 0x6077));
+        assert_eq!(p.sync, SyncPolicy::Auto);
+    }
+
+    #[test]
+    fn a_model_is_keyed_by_identity_and_checked_like_the_top_level() {
+        let text = "[ethercat]\n[[ethercat.drive_model]]\nname = \"x\"\nvendor_id = 1\nproduct_code = 2\n\
+                    tx_pdo = [{ index = 0x6041, bits = 16 }]\n";
+        let e = EthercatConfig::from_toml_str(text, "m.toml").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "m.toml: ethercat.drive_model[0].tx_pdo: must map object 0x6064"
+        );
+        let text = "[ethercat]\nstartup_pdu_timeout_us = 100\n";
+        let e = EthercatConfig::from_toml_str(text, "t.toml").unwrap_err();
+        assert!(e.to_string().contains("startup_pdu_timeout_us"), "{e}");
+        // A model for another identity leaves the drives on the defaults.
+        let mut c = EthercatConfig::default();
+        c.drive_model.push(DriveModel {
+            name: "other".into(),
+            vendor_id: 9,
+            product_code: 9,
+            rx_pdo: None,
+            tx_pdo: None,
+            counts_per_m: Some(1.0),
+            current_source: None,
+            current_scale_a_per_unit: None,
+            sync: SyncPolicy::FreeRun,
+            fixed_pdo_mapping: false,
+        });
+        c.validate("c").unwrap();
+        assert_eq!(c.profile(0).model, "default");
+        c.drives[0].vendor_id = 9;
+        c.drives[0].product_code = 9;
+        assert_eq!(c.profile(0).sync, SyncPolicy::FreeRun);
+        assert_eq!(c.profile(0).counts_per_m, Some(1.0));
     }
 
     #[test]

@@ -1,8 +1,8 @@
 //! Start-up and operation errors of the EtherCAT backend; each names the
 //! drive (axis and bus position) and what went wrong.
 
-use octopus_bus::AxisId;
 use octopus_bus::cia402::Cia402State;
+use octopus_bus::{AxisId, BusFault, FaultKind, StartupStep};
 
 /// Why the backend could not start, enable, or recover.
 #[derive(Debug, thiserror::Error)]
@@ -23,6 +23,12 @@ pub enum EthercatError {
     Bus {
         /// The step (e.g. "init", "PRE-OP -> SAFE-OP").
         during: String,
+        /// The step as a value, where it is one of start-up's.
+        step: Option<StartupStep>,
+        /// What went wrong, as a value.
+        kind: FaultKind,
+        /// The drive concerned, if one is.
+        position: Option<u16>,
         /// ethercrab's message.
         message: String,
     },
@@ -83,6 +89,10 @@ pub enum EthercatError {
         index: u16,
         /// Sub-index.
         sub: u8,
+        /// The start-up step it belongs to.
+        step: StartupStep,
+        /// The SDO abort code, if the drive aborted the transfer.
+        code: Option<u32>,
         /// ethercrab's message (abort code).
         message: String,
     },
@@ -128,10 +138,145 @@ impl EthercatError {
     /// opposed to a wrong configuration or device.
     pub fn is_timeout(&self) -> bool {
         match self {
-            EthercatError::Bus { message, .. } | EthercatError::Sdo { message, .. } => {
-                message.starts_with("timeout")
+            EthercatError::Bus { kind, .. } => matches!(kind, FaultKind::Timeout { .. }),
+            EthercatError::Sdo { code, message, .. } => {
+                code.is_none() && message.starts_with("timeout")
             }
             _ => false,
         }
+    }
+
+    /// The cause as a `Copy` value (drive, step, what) for status and
+    /// events.
+    pub fn cause(&self) -> BusFault {
+        let at = |axis: Option<AxisId>, position: Option<u16>, step, kind| BusFault {
+            kind,
+            axis,
+            position,
+            step,
+        };
+        match self {
+            EthercatError::Config(_) => BusFault::cyclic(FaultKind::Other("configuration refused")),
+            EthercatError::Interface { .. } => {
+                BusFault::cyclic(FaultKind::Other("network interface cannot be opened"))
+            }
+            EthercatError::Bus {
+                step,
+                kind,
+                position,
+                ..
+            } => at(None, *position, *step, *kind),
+            EthercatError::MissingDrive {
+                axis,
+                position,
+                found,
+            } => at(
+                Some(*axis),
+                Some(*position),
+                Some(StartupStep::DriveMap),
+                FaultKind::MissingDrive {
+                    found: (*found).min(u16::MAX as usize) as u16,
+                },
+            ),
+            EthercatError::ExtraDevice { position, .. } => at(
+                None,
+                Some(*position),
+                Some(StartupStep::DriveMap),
+                FaultKind::ExtraDevice,
+            ),
+            EthercatError::WrongIdentity {
+                axis,
+                position,
+                vendor_id,
+                product_code,
+                ..
+            } => at(
+                Some(*axis),
+                Some(*position),
+                Some(StartupStep::DriveMap),
+                FaultKind::WrongIdentity {
+                    vendor_id: *vendor_id,
+                    product_code: *product_code,
+                },
+            ),
+            EthercatError::Sdo {
+                axis,
+                position,
+                index,
+                sub,
+                step,
+                code,
+                ..
+            } => at(
+                Some(*axis),
+                Some(*position),
+                Some(*step),
+                match code {
+                    Some(c) => FaultKind::SdoAbort {
+                        index: *index,
+                        sub: *sub,
+                        code: *c,
+                    },
+                    None => FaultKind::Other("SDO transfer failed (no abort code)"),
+                },
+            ),
+            EthercatError::ImageSize {
+                axis,
+                position,
+                expected,
+                got,
+                ..
+            } => at(
+                Some(*axis),
+                Some(*position),
+                Some(StartupStep::ProcessData),
+                FaultKind::ImageSize {
+                    expected: (*expected).min(u16::MAX as usize) as u16,
+                    got: (*got).min(u16::MAX as usize) as u16,
+                },
+            ),
+            EthercatError::EnableTimeout { axis, .. } => at(
+                Some(*axis),
+                None,
+                None,
+                FaultKind::Other("drive not enabled in time"),
+            ),
+            EthercatError::Exchange(e) => e.cause(),
+        }
+    }
+}
+
+/// What went wrong in an ethercrab error, as a value; `timeout_us` is the
+/// frame timeout in force.
+pub(crate) fn fault_kind(e: &ethercrab::error::Error, timeout_us: u64) -> FaultKind {
+    use ethercrab::error::{Error, MailboxError};
+    match e {
+        Error::Timeout(_) => FaultKind::Timeout { timeout_us },
+        Error::WorkingCounter { expected, received } => FaultKind::WorkingCounter {
+            expected: *expected,
+            got: *received,
+        },
+        Error::Mailbox(MailboxError::Aborted {
+            code,
+            address,
+            sub_index,
+        }) => FaultKind::SdoAbort {
+            index: *address,
+            sub: *sub_index,
+            code: u32::from(*code),
+        },
+        Error::SubDevice(code) => FaultKind::AlState {
+            state: 0,
+            error: true,
+            al_status_code: Some(u16::from(*code)),
+        },
+        Error::SendFrame => FaultKind::LinkDown,
+        Error::Mailbox(_) => FaultKind::Other("mailbox error"),
+        Error::Eeprom(_) => FaultKind::Other("EEPROM error"),
+        Error::Pdu(_) => FaultKind::Other("PDU error (frame storage or reply)"),
+        Error::StateTransition => FaultKind::Other("state transition refused"),
+        Error::InvalidState { .. } => FaultKind::Other("SubDevice in an unexpected state"),
+        Error::DistributedClock(_) => FaultKind::Other("distributed clock error"),
+        _ => FaultKind::Other("EtherCAT error"),
     }
 }

@@ -113,6 +113,28 @@ fn wake(data: *const ()) {
 
 fn drop_waker(_: *const ()) {}
 
+/// Runs `future` on this thread until it completes or `within` passes;
+/// None (and the future dropped) when the time ran out. The cyclic
+/// exchange's own timeout: shorter than the start-up frame timeout
+/// ethercrab holds, and never retried. Allocates nothing.
+pub(crate) fn block_on_within<F: Future>(future: F, within: Duration) -> Option<F::Output> {
+    let until = now_ticks() + within.as_micros() as u64;
+    let mut future = pin!(future);
+    block_on(std::future::poll_fn(move |cx| {
+        if let Poll::Ready(v) = future.as_mut().poll(cx) {
+            return Poll::Ready(Some(v));
+        }
+        if now_ticks() >= until {
+            return Poll::Ready(None);
+        }
+        // Wake for our own deadline too.
+        if IN_BLOCK_ON.with(Cell::get) {
+            DEADLINE.with(|d| d.set(d.get().min(until)));
+        }
+        Poll::Pending
+    }))
+}
+
 /// Runs `future` to completion on this thread (see the module docs).
 ///
 /// After the first call on a thread it allocates nothing.
@@ -167,6 +189,19 @@ mod tests {
             !lock.contains("Yield"),
             "ethercrab built with its std feature (DefaultLock = {lock}): its timers are async-io's again"
         );
+    }
+
+    #[test]
+    fn a_deadline_ends_a_future_that_never_completes() {
+        let t0 = std::time::Instant::now();
+        let r = block_on_within(std::future::pending::<()>(), Duration::from_millis(3));
+        assert_eq!(r, None);
+        assert!(t0.elapsed() >= Duration::from_millis(3));
+        let r = block_on_within(
+            embassy_time::Timer::after(embassy_time::Duration::from_millis(1)),
+            Duration::from_secs(5),
+        );
+        assert_eq!(r, Some(()));
     }
 
     #[test]

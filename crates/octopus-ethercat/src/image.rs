@@ -2,7 +2,7 @@
 //! PDO mapping, and the conversion between that image and SI commands and
 //! feedback.
 
-use crate::config::{EthercatConfig, PdoEntry};
+use crate::config::{DriveProfile, EthercatConfig, PdoEntry};
 use octopus_bus::cia402::StatusWord;
 use octopus_bus::{DriveCommand, DriveFeedback};
 
@@ -43,7 +43,34 @@ impl ImageLayout {
     /// The layout of `config`'s mapping, with `counts_per_m` scaling.
     /// Validation has guaranteed the required objects are mapped.
     pub fn new(config: &EthercatConfig, counts_per_m: f64) -> Self {
-        let (rx, tx) = (&config.rx_pdo, &config.tx_pdo);
+        Self::build(
+            &config.rx_pdo,
+            &config.tx_pdo,
+            config.current_source,
+            config.current_scale_a_per_unit,
+            counts_per_m,
+        )
+    }
+
+    /// The layout of one drive's `profile` (its drive model's mapping and
+    /// scales); `default_counts_per_m` where the profile has none.
+    pub fn for_profile(profile: &DriveProfile, default_counts_per_m: f64) -> Self {
+        Self::build(
+            &profile.rx_pdo,
+            &profile.tx_pdo,
+            profile.current_source,
+            profile.current_scale_a_per_unit,
+            profile.counts_per_m.unwrap_or(default_counts_per_m),
+        )
+    }
+
+    fn build(
+        rx: &[PdoEntry],
+        tx: &[PdoEntry],
+        current_source: crate::config::CurrentSource,
+        current_scale_a_per_unit: f64,
+        counts_per_m: f64,
+    ) -> Self {
         let req = |l: &[PdoEntry], i| find(l, i).map(|x| x.0).unwrap_or(0);
         ImageLayout {
             out_bytes: rx.iter().map(|e| e.bits as usize / 8).sum(),
@@ -54,11 +81,16 @@ impl ImageLayout {
             status_word: req(tx, 0x6041),
             position: req(tx, 0x6064),
             velocity: find(tx, 0x606C).map(|x| x.0),
-            current: find(tx, config.current_source.index()),
+            current: find(tx, current_source.index()),
             error_code: find(tx, 0x603F).map(|x| x.0),
             counts_per_m,
-            current_scale: config.current_scale_a_per_unit,
+            current_scale: current_scale_a_per_unit,
         }
+    }
+
+    /// Whether the current object is mapped (otherwise current reads 0).
+    pub fn maps_current(&self) -> bool {
+        self.current.is_some()
     }
 
     /// Whether mode of operation travels in the RxPDO (otherwise by SDO).

@@ -9,12 +9,15 @@ pub mod config;
 pub mod dc;
 mod error;
 mod executor;
+mod handoff;
 mod image;
 pub mod links;
 pub mod transport;
 
 pub use backend::{BusState, CycleStats, EthercatBus, MAX_PDI, MAX_SUBDEVICES};
-pub use config::{CurrentSource, DriveSlot, EthercatConfig, PdoEntry};
+pub use config::{
+    CurrentSource, DriveModel, DriveProfile, DriveSlot, EthercatConfig, PdoEntry, SyncPolicy,
+};
 pub use dc::{DcCycle, DcPhaseLock};
 pub use error::EthercatError;
 pub use image::ImageLayout;

@@ -60,10 +60,29 @@ pub struct LinkFaults {
     pub corrupt_next: AtomicU32,
     /// Link down: sends fail with "network down".
     pub down: AtomicBool,
+    /// Sends to stall (the send call itself blocks), counted down per
+    /// frame: a send that outlasts its frame's timeout, as a congested or
+    /// flapping interface does.
+    pub stall_send_next: AtomicU32,
+    /// How long a stalled send blocks (µs).
+    pub stall_send_us: AtomicU64,
     /// Every reply to a frame sent before this instant is lost: an outage
     /// measured in time, as a real cable or switch fault is (see
     /// [`drop_for`](Self::drop_for)).
     drop_until: Mutex<Option<Instant>>,
+    /// Replies to frames sent before this instant come late, by a
+    /// pseudo-random time in a range (see [`slow_for`](Self::slow_for)).
+    slow: Mutex<Option<SlowReplies>>,
+}
+
+/// A window of slow replies: until `until`, each reply is delayed by a
+/// time drawn uniformly from `min_us..=max_us` (xorshift, seeded).
+#[derive(Debug, Clone, Copy)]
+struct SlowReplies {
+    until: Instant,
+    min_us: u64,
+    max_us: u64,
+    rng: u64,
 }
 
 impl LinkFaults {
@@ -72,6 +91,32 @@ impl LinkFaults {
     /// included), then delivers again.
     pub fn drop_for(&self, outage: Duration) {
         *self.drop_until.lock().unwrap_or_else(|e| e.into_inner()) = Some(Instant::now() + outage);
+    }
+
+    /// Delays every reply for the next `window` of real time by a time
+    /// drawn from `min_us..=max_us` (deterministic for a `seed`): a loaded
+    /// or slow segment, as drives busy with their own start-up answer
+    /// mailbox and EEPROM reads late. Replies are delivered in the order
+    /// they become due, so a later frame may overtake an earlier one.
+    pub fn slow_for(&self, window: Duration, min_us: u64, max_us: u64, seed: u64) {
+        *self.slow.lock().unwrap_or_else(|e| e.into_inner()) = Some(SlowReplies {
+            until: Instant::now() + window,
+            min_us: min_us.min(max_us),
+            max_us: max_us.max(min_us),
+            rng: seed | 1,
+        });
+    }
+
+    /// The extra delay of a reply to a frame sent at `now` (µs).
+    fn slow_delay_us(&self, now: Instant) -> u64 {
+        let mut g = self.slow.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(s) = g.as_mut().filter(|s| now < s.until) else {
+            return 0;
+        };
+        s.rng ^= s.rng << 13;
+        s.rng ^= s.rng >> 7;
+        s.rng ^= s.rng << 17;
+        s.min_us + s.rng % (s.max_us - s.min_us + 1)
     }
 
     /// Whether a frame sent at `now` falls in an outage set by
@@ -155,6 +200,11 @@ fn take(a: &AtomicU32) -> bool {
 
 impl Link for EmulatedLink {
     fn send(&mut self, frame: &[u8]) -> io::Result<()> {
+        if take(&self.faults.stall_send_next) {
+            std::thread::sleep(Duration::from_micros(
+                self.faults.stall_send_us.load(Ordering::SeqCst),
+            ));
+        }
         if self.faults.down.load(Ordering::SeqCst) {
             return Err(io::Error::new(
                 io::ErrorKind::NetworkDown,
@@ -187,7 +237,7 @@ impl Link for EmulatedLink {
             now + Duration::from_micros(self.faults.delay_us.load(Ordering::SeqCst))
         } else {
             now
-        };
+        } + Duration::from_micros(self.faults.slow_delay_us(now));
         self.replies.push_back((at, f));
         Ok(())
     }

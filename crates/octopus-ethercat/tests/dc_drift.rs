@@ -63,6 +63,7 @@ fn latency_ns(k: usize, state: &mut u64) -> u64 {
 fn dc_config() -> EthercatConfig {
     EthercatConfig {
         pdu_timeout_us: 5_000_000,
+        startup_pdu_timeout_us: 5_000_000,
         ..test_config()
     }
 }

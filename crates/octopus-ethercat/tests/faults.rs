@@ -8,7 +8,7 @@ mod common;
 
 use common::*;
 use octopus_bus::cia402::Cia402State;
-use octopus_bus::{AXIS_COUNT, AxisId, BusError, BusFeedback, DriveBus};
+use octopus_bus::{AXIS_COUNT, AxisId, BusError, BusFault, BusFeedback, DriveBus, FaultKind};
 use octopus_ecat_emu::al::{AlState, code};
 use octopus_ecat_emu::plant::FOLLOWING_ERROR_CODE;
 use octopus_ecat_emu::{FollowerPlant, Segment};
@@ -299,20 +299,47 @@ fn a_drive_dropping_to_safe_op_is_reported_acknowledged_and_recovered() {
         .bus
         .exchange(&csp([START_M; AXIS_COUNT]), &mut fb)
         .unwrap_err();
+    // At once, from the cyclic frame: the drive and its AL state (the
+    // frame carries no AL status code: the recovery thread reads it).
+    let axis = AxisId {
+        leg: 2,
+        actuator: 2,
+    };
     assert_eq!(
         e,
-        BusError::DriveBusState {
-            axis: AxisId {
-                leg: 2,
-                actuator: 2
+        BusError::Fault(BusFault {
+            kind: FaultKind::AlState {
+                state: 4,
+                error: false,
+                al_status_code: None,
             },
-            state: "SAFE-OP + error",
-            al_status_code: code::SYNC_ERROR,
-        }
+            axis: Some(axis),
+            position: Some(4),
+            step: None,
+        })
     );
     assert_eq!(r.bus.state(), BusState::DriveNotOperational);
-    until_ok(&mut r.bus, &mut fb, Duration::from_secs(5));
+    let errors = until_ok(&mut r.bus, &mut fb, Duration::from_secs(5));
     assert!(r.bus.stats().al_acknowledged >= 1);
+    // The recovery thread read the code: kept as the last fault, with its
+    // name, for status and events.
+    let f = r.bus.last_fault().expect("a last fault");
+    assert_eq!(
+        (f.axis, f.kind),
+        (
+            Some(axis),
+            FaultKind::AlState {
+                state: 4,
+                error: true,
+                al_status_code: Some(code::SYNC_ERROR),
+            }
+        ),
+        "{errors:?}"
+    );
+    assert!(
+        f.to_string().contains("0x001a: synchronization error"),
+        "{f}"
+    );
     assert_eq!(r.segment.lock().unwrap().device(4).al_state(), AlState::Op);
     // Its outputs were in safe state: that drive lost power, the others did not.
     r.bus
@@ -463,7 +490,8 @@ fn a_frame_lost_during_start_up_costs_an_attempt_not_the_start() {
         "the reply was dropped"
     );
     assert_eq!(bus.state(), BusState::Running);
-    // With a single attempt the same loss stops start-up with a timeout.
+    // With a single attempt the frame is sent again (startup_frame_retries)
+    // and start-up goes on ...
     let (segment, _) = common::segment(&desc);
     let link = Arc::new(LinkFaults::default());
     link.drop_next.store(1, Ordering::SeqCst);
@@ -471,8 +499,19 @@ fn a_frame_lost_during_start_up_costs_an_attempt_not_the_start() {
         startup_attempts: 1,
         ..test_config()
     };
+    EthercatBus::in_process(config.clone(), &desc, segment, link).expect("retried frame");
+    // ... without retries the same loss stops it with a timeout naming the
+    // step.
+    let (segment, _) = common::segment(&desc);
+    let link = Arc::new(LinkFaults::default());
+    link.drop_next.store(1, Ordering::SeqCst);
+    let config = octopus_ethercat::EthercatConfig {
+        startup_frame_retries: 0,
+        ..config
+    };
     let e = EthercatBus::in_process(config, &desc, segment, link).unwrap_err();
     assert!(e.is_timeout(), "{e}");
+    assert_eq!(e.cause().step, Some(octopus_bus::StartupStep::Init), "{e}");
 }
 
 /// A follower plant whose own bus loses the next `lose` frames, as the

@@ -230,6 +230,9 @@ pub fn run(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> Result<DaemonEnd> {
             eprintln!("octopusd: bringing up the EtherCAT segment on {interface}");
             let bus = octopus_ethercat::EthercatBus::open(cfg, &robot, interface)
                 .with_context(|| format!("EtherCAT start-up on {interface}"))?;
+            for w in bus.startup_warnings() {
+                eprintln!("octopusd: EtherCAT start-up on {interface}: warning: {w}");
+            }
             let pacing = if opts.fast {
                 eprintln!(
                     "octopusd: warning: --fast on EtherCAT runs cycles back to back; \

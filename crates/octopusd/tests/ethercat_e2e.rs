@@ -70,7 +70,7 @@ fn rig(tag: &str, scenario: &str) -> Option<Rig> {
     let cfg = dir.join("ethercat.toml");
     std::fs::write(
         &cfg,
-        "[ethercat]\npdu_timeout_us = 50000\nmailbox_timeout_ms = 1000\n\
+        "[ethercat]\npdu_timeout_us = 50000\nstartup_pdu_timeout_us = 100000\nmailbox_timeout_ms = 1000\n\
          sm_watchdog_ms = 500\ndc_static_sync_iterations = 100\nstartup_attempts = 8\n",
     )
     .unwrap();

@@ -28,6 +28,9 @@ pub struct Rig {
 pub fn test_config() -> EthercatConfig {
     EthercatConfig {
         pdu_timeout_us: 50_000,
+        // Start-up frames wait longer than cyclic ones (the validation
+        // rule), so a cyclic frame is never resent within its deadline.
+        startup_pdu_timeout_us: 100_000,
         mailbox_timeout_ms: 1_000,
         // Well above the 50 ms frame timeout so one slow cycle does not trip
         // it; the 1 s link-down test still does.
@@ -57,6 +60,7 @@ pub fn test_config() -> EthercatConfig {
 pub fn steady_config() -> EthercatConfig {
     EthercatConfig {
         pdu_timeout_us: 5_000_000,
+        startup_pdu_timeout_us: 5_000_000,
         // Above the frame timeout, as in test_config.
         sm_watchdog_ms: 6_000,
         ..test_config()
