@@ -273,7 +273,8 @@ impl Starter {
                     .map_err(self.err(StartupStep::DriveMap))?
                     .dc_support()
                     .any();
-            sync0[position as usize] = self.configure_drive(&group, k, dc_capable, &mut warnings)?;
+            sync0[position as usize] =
+                self.configure_drive(&group, k, dc_capable, &mut warnings)?;
         }
         let mut any_dc = false;
         for (position, mut sd) in group.iter_mut(md).enumerate() {
@@ -624,7 +625,11 @@ impl Starter {
                 Ok(_) => {
                     let (position, s, code) = self.first_not_op(&g);
                     if position.is_some() {
-                        let k = self.config.drives.iter().position(|d| Some(d.position) == position);
+                        let k = self
+                            .config
+                            .drives
+                            .iter()
+                            .position(|d| Some(d.position) == position);
                         diagnosis = Some(BusFault {
                             kind: FaultKind::AlState {
                                 state: (s & 0x0F) as u8,
@@ -644,7 +649,10 @@ impl Starter {
         match self.bring_up() {
             Ok((g, warnings)) => {
                 for w in &warnings {
-                    eprintln!("octopus-ethercat: {}: re-initialisation: warning: {w}", self.interface);
+                    eprintln!(
+                        "octopus-ethercat: {}: re-initialisation: warning: {w}",
+                        self.interface
+                    );
                 }
                 *self.warnings.lock().unwrap_or_else(|e| e.into_inner()) = warnings;
                 JobResult {
@@ -1089,8 +1097,7 @@ impl EthercatBus {
     /// compensation (`dc_sync0` and `dc_drift_compensation` on, and the
     /// drives support DC).
     pub fn dc_compensating(&self) -> bool {
-        self.starter.config.dc_drift_compensation
-            && matches!(self.group, Some(RunningGroup::Dc(_)))
+        self.starter.config.dc_drift_compensation && matches!(self.group, Some(RunningGroup::Dc(_)))
     }
 
     /// The last cycle's DC measurement (frame lead before SYNC0, its error,
@@ -1429,9 +1436,12 @@ impl EthercatBus {
                 timeout_us: self.starter.config.pdu_timeout_us,
             };
         }
-        BusError::Fault(self.outage_fault.unwrap_or(BusFault::cyclic(FaultKind::Other(
-            "EtherCAT segment not running (recovery under way)",
-        ))))
+        BusError::Fault(
+            self.outage_fault
+                .unwrap_or(BusFault::cyclic(FaultKind::Other(
+                    "EtherCAT segment not running (recovery under way)",
+                ))),
+        )
     }
 }
 
@@ -1462,15 +1472,18 @@ impl DriveBus for EthercatBus {
             }
             if self.state != BusState::Running {
                 self.stats.outage_cycles += 1;
-                self.stats.max_frames_per_exchange =
-                    self.stats.max_frames_per_exchange.max(self.frames_this_cycle);
+                self.stats.max_frames_per_exchange = self
+                    .stats
+                    .max_frames_per_exchange
+                    .max(self.frames_this_cycle);
                 self.note_answers();
                 let silent_probe = probed && !answered;
                 let due = answered
                     || self.state == BusState::DriveNotOperational
-                    || self.last_recovery.is_none_or(|t| t.elapsed() > RECOVERY_PAUSE);
-                if auto && due && !silent_probe && self.handoff.idle() && self.transport.link_up()
-                {
+                    || self
+                        .last_recovery
+                        .is_none_or(|t| t.elapsed() > RECOVERY_PAUSE);
+                if auto && due && !silent_probe && self.handoff.idle() && self.transport.link_up() {
                     // The recovery thread takes the group (if any) and
                     // gives one back when it is done.
                     let job = Job {
@@ -1496,8 +1509,10 @@ impl DriveBus for EthercatBus {
             }
         }
         self.frames_this_cycle += 1;
-        self.stats.max_frames_per_exchange =
-            self.stats.max_frames_per_exchange.max(self.frames_this_cycle);
+        self.stats.max_frames_per_exchange = self
+            .stats
+            .max_frames_per_exchange
+            .max(self.frames_this_cycle);
         let resp = match self.tx_rx() {
             Ok(r) => {
                 self.pending_dc_time_ns = r.dc_system_time_ns();

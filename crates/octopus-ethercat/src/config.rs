@@ -647,8 +647,9 @@ mod tests {
         assert_eq!(p.model, "octopus emulated CSP drive (OCT-CSP-402)");
         assert_eq!(p.tx_pdo, DEFAULT_TX_PDO.to_vec());
         assert_eq!(p.current_source, CurrentSource::CurrentActual);
-        let gen = EthercatConfig::load(Path::new(&format!("{dir}generic-cia402.toml"))).unwrap();
-        let p = gen.profile(17);
+        let generic =
+            EthercatConfig::load(Path::new(&format!("{dir}generic-cia402.toml"))).unwrap();
+        let p = generic.profile(17);
         assert_eq!(p.model, "generic CiA 402 servo");
         assert_eq!(p.current_source, CurrentSource::TorqueActual);
         assert!(p.tx_pdo.iter().any(|e| e.index == 0x6077));
