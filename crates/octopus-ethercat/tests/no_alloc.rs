@@ -197,3 +197,37 @@ fn a_burst_of_lost_frames_and_a_link_down_allocate_nothing_on_the_control_thread
     assert!(errors >= 27, "{errors} errors");
     assert_eq!(allocations, 0, "allocations while the link is down");
 }
+
+#[test]
+fn a_segment_restart_and_its_recovery_allocate_nothing_on_the_control_thread() {
+    // The whole outage: the drives fall out of OP, the recovery thread
+    // re-initialises the segment (start-up allocates there, not counted),
+    // the control thread meanwhile answers every cycle with the cause and
+    // takes the new group back, then exchanges in OP again.
+    let mut r = rig(test_config());
+    r.bus.enable().unwrap();
+    let mut fb = BusFeedback::default();
+    let cmds = csp([START_M; AXIS_COUNT]);
+    for _ in 0..100 {
+        r.bus.exchange(&cmds, &mut fb).unwrap();
+    }
+    r.segment.lock().unwrap().power_cycle(|_| true);
+    let reinits = r.bus.stats().reinits;
+    let start = std::time::Instant::now();
+    let mut allocations = 0;
+    let mut errors = 0;
+    // In windows of 50 cycles, 1 ms apart, until the bus is back and has
+    // run 50 good cycles (at most 30 s).
+    loop {
+        let (e, a) = count_errors(&mut r.bus, &mut fb, 50);
+        allocations += a;
+        errors += e;
+        if r.bus.stats().reinits > reinits && e == 0 {
+            break;
+        }
+        assert!(start.elapsed().as_secs() < 30, "not recovered: {:?}", r.bus.stats());
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    assert!(errors > 0, "the restart was not noticed");
+    assert_eq!(allocations, 0, "allocations over a restart ({errors} outage cycles)");
+}

@@ -190,10 +190,12 @@ fn soak_cycles() -> usize {
         .unwrap_or(6)
 }
 
-/// Each cycle either restarts the segment (power cycle: every drive in
-/// INIT) or takes the link down for 300 ms (the drives' 500 ms watchdog
-/// does not trip: they may keep OP), then waits for recovery (at most
-/// 20 s), re-enables and moves 2 mm. All must recover.
+/// Each cycle does one of three things in turn: restarts the segment
+/// (power cycle: every drive back in INIT, mapping and DC lost), takes the
+/// link down for 300 ms (shorter than the drives' 500 ms watchdog: they
+/// keep OP and the bus resumes), or for 800 ms (the watchdog drops every
+/// drive to SAFE-OP + error 0x001B: acknowledged). Then it waits for
+/// recovery (at most 20 s), re-enables and moves 2 mm. All must recover.
 #[test]
 fn soak_kill_restart_and_link_down_cycles_all_recover() {
     let n = soak_cycles();
@@ -202,40 +204,32 @@ fn soak_kill_restart_and_link_down_cycles_all_recover() {
     let mut fb = BusFeedback::default();
     let _ = run(&mut r.bus, START_M, 20, &mut fb);
     let bound = Duration::from_secs(20);
-    let mut restart_ms = Vec::new();
-    let mut link_ms = Vec::new();
+    let mut results: [Vec<(f64, f64)>; 3] = Default::default();
     let mut failed = Vec::new();
     let mut max_frames = 0;
     for i in 0..n {
-        let kill = i % 2 == 0;
-        let t_back;
-        if kill {
+        let kind = i % 3;
+        if kind == 0 {
             r.segment.lock().unwrap().power_cycle(|_| true);
-            t_back = Instant::now();
         } else {
+            let outage = Duration::from_millis(if kind == 1 { 300 } else { 800 });
             r.link.down.store(true, Ordering::SeqCst);
             let down = Instant::now();
-            while down.elapsed() < Duration::from_millis(300) {
-                let _ = r
-                    .bus
-                    .exchange(&csp([fb.axes[0].position_m; AXIS_COUNT]), &mut fb);
+            while down.elapsed() < outage {
+                let _ = r.bus.exchange(&csp([fb.axes[0].position_m; AXIS_COUNT]), &mut fb);
                 std::thread::sleep(Duration::from_millis(1));
             }
             r.link.down.store(false, Ordering::SeqCst);
-            t_back = Instant::now();
         }
+        let t_back = Instant::now();
         match paced_until_running(&mut r.bus, &mut fb, bound) {
             Some(_) => {
-                let to_op = t_back.elapsed();
+                let to_op = t_back.elapsed().as_secs_f64() * 1e3;
                 // Motion possible: drives enabled again.
                 r.bus.enable().expect("re-enable");
                 let to_motion = t_back.elapsed().as_secs_f64() * 1e3;
-                if kill {
-                    restart_ms.push((to_op.as_secs_f64() * 1e3, to_motion));
-                } else {
-                    link_ms.push((to_op.as_secs_f64() * 1e3, to_motion));
-                }
-                let target = START_M + if i % 4 < 2 { 0.002 } else { -0.002 };
+                results[kind].push((to_op, to_motion));
+                let target = START_M + if i % 2 == 0 { 0.002 } else { -0.002 };
                 move_a_little(&mut r.bus, &mut fb, target);
             }
             None => failed.push(i),
@@ -247,20 +241,18 @@ fn soak_kill_restart_and_link_down_cycles_all_recover() {
         let max_motion = v.iter().map(|x| x.1).fold(0.0, f64::max);
         let mean_motion = v.iter().map(|x| x.1).sum::<f64>() / v.len().max(1) as f64;
         format!(
-            "{} recovered, back -> OP max {max_op:.0} ms, back -> motion possible mean {mean_motion:.0} ms max {max_motion:.0} ms",
+            "{} recovered, back -> OP max {max_op:.0} ms, back -> enabled mean {mean_motion:.0} ms max {max_motion:.0} ms",
             v.len()
         )
     };
     eprintln!(
-        "SOAK {n} cycles: restart: {}; link down 300 ms: {}; failed: {failed:?}; {:?}",
-        summary(&restart_ms),
-        summary(&link_ms),
+        "SOAK {n} cycles | restart: {} | link down 300 ms: {} | link down 800 ms: {} | failed: {failed:?} | {:?}",
+        summary(&results[0]),
+        summary(&results[1]),
+        summary(&results[2]),
         r.bus.stats()
     );
-    assert!(
-        failed.is_empty(),
-        "cycles {failed:?} did not recover within {bound:?}"
-    );
-    assert_eq!(restart_ms.len() + link_ms.len(), n);
+    assert!(failed.is_empty(), "cycles {failed:?} did not recover within {bound:?}");
+    assert_eq!(results.iter().map(Vec::len).sum::<usize>(), n);
     assert!(max_frames <= 2);
 }
