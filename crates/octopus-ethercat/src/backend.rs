@@ -786,6 +786,8 @@ pub struct EthercatBus {
     implausible: Option<BusFault>,
     /// Cyclic frames sent by the current exchange.
     frames_this_cycle: u32,
+    /// An outage began and no recovery was posted for it yet.
+    fresh_outage: bool,
 }
 
 impl std::fmt::Debug for EthercatBus {
@@ -982,6 +984,7 @@ impl EthercatBus {
             check: FeedbackCheck::new(limits),
             implausible: None,
             frames_this_cycle: 0,
+            fresh_outage: false,
         };
         // A lost frame is retried by ethercrab; a start-up that still
         // fails on a timeout starts over from INIT a few times.
@@ -1375,6 +1378,7 @@ impl EthercatBus {
         if self.state == BusState::Running {
             self.outage_received = self.transport.stats().received;
             self.answered_at = None;
+            self.fresh_outage = true;
         }
         self.state = state;
         self.outage_fault = Some(cause);
@@ -1478,8 +1482,10 @@ impl DriveBus for EthercatBus {
                     .max(self.frames_this_cycle);
                 self.note_answers();
                 let silent_probe = probed && !answered;
+                // At once for a new outage or a segment that answers
+                // again, else one attempt per RECOVERY_PAUSE.
                 let due = answered
-                    || self.state == BusState::DriveNotOperational
+                    || self.fresh_outage
                     || self
                         .last_recovery
                         .is_none_or(|t| t.elapsed() > RECOVERY_PAUSE);
@@ -1489,8 +1495,9 @@ impl DriveBus for EthercatBus {
                     let job = Job {
                         group: self.group.take(),
                     };
-                    if let Err(job) = self.handoff.post(job) {
-                        self.group = job.group;
+                    match self.handoff.post(job) {
+                        Ok(()) => self.fresh_outage = false,
+                        Err(job) => self.group = job.group,
                     }
                 }
                 *feedback = self.last_feedback;

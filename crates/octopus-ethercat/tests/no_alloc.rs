@@ -225,9 +225,16 @@ fn a_segment_restart_and_its_recovery_allocate_nothing_on_the_control_thread() {
         if r.bus.stats().reinits > reinits && e == 0 {
             break;
         }
-        assert!(start.elapsed().as_secs() < 30, "not recovered: {:?}", r.bus.stats());
+        assert!(
+            start.elapsed().as_secs() < 30,
+            "not recovered: {:?}",
+            r.bus.stats()
+        );
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
     assert!(errors > 0, "the restart was not noticed");
-    assert_eq!(allocations, 0, "allocations over a restart ({errors} outage cycles)");
+    assert_eq!(
+        allocations, 0,
+        "allocations over a restart ({errors} outage cycles)"
+    );
 }

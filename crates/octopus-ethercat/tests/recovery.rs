@@ -216,7 +216,9 @@ fn soak_kill_restart_and_link_down_cycles_all_recover() {
             r.link.down.store(true, Ordering::SeqCst);
             let down = Instant::now();
             while down.elapsed() < outage {
-                let _ = r.bus.exchange(&csp([fb.axes[0].position_m; AXIS_COUNT]), &mut fb);
+                let _ = r
+                    .bus
+                    .exchange(&csp([fb.axes[0].position_m; AXIS_COUNT]), &mut fb);
                 std::thread::sleep(Duration::from_millis(1));
             }
             r.link.down.store(false, Ordering::SeqCst);
@@ -252,7 +254,10 @@ fn soak_kill_restart_and_link_down_cycles_all_recover() {
         summary(&results[2]),
         r.bus.stats()
     );
-    assert!(failed.is_empty(), "cycles {failed:?} did not recover within {bound:?}");
+    assert!(
+        failed.is_empty(),
+        "cycles {failed:?} did not recover within {bound:?}"
+    );
     assert_eq!(results.iter().map(Vec::len).sum::<usize>(), n);
     assert!(max_frames <= 2);
 }
