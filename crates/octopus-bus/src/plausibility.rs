@@ -65,7 +65,14 @@ struct AxisWatch {
     current_changed: bool,
 }
 
-/// Watches every axis's feedback from enabling on (see the module docs).
+impl AxisWatch {
+    fn proven(&self) -> bool {
+        self.current_changed && self.max_travel_m > 0.0
+    }
+}
+
+/// Watches every axis's feedback from enabling on until it is proven live
+/// (it moved under load and its current changed; see the module docs).
 #[derive(Debug, Clone, Copy)]
 pub struct FeedbackCheck {
     limits: PlausibilityLimits,
@@ -142,6 +149,12 @@ impl FeedbackCheck {
                     over_current_cycles: w.over_current_cycles,
                     ..AxisWatch::default()
                 };
+                continue;
+            }
+            if w.proven() {
+                // A gate before motion, not a monitor: once a drive showed
+                // live feedback it is not judged again until it leaves
+                // "operation enabled" (the safety supervisor watches it).
                 continue;
             }
             if w.enabled_cycles == 0 {
