@@ -34,9 +34,12 @@ fn sum_forces(sim: &SimRobot) -> Vec3 {
 
 #[test]
 fn a_start_yaw_turns_the_body_and_the_feet_with_it() {
-    let text = octopus_sim::BUILTIN_SCENARIOS[0]
-        .1
-        .replace("settle_s = 0.5", "settle_s = 0.5\nyaw_deg = 30.0");
+    let flat = octopus_sim::BUILTIN_SCENARIOS[0].1;
+    assert!(
+        flat.contains("\nyaw_deg = 0.0"),
+        "flat scenario states its start yaw"
+    );
+    let text = flat.replace("\nyaw_deg = 0.0", "\nyaw_deg = 30.0");
     let sc = Scenario::from_toml_str(&text, std::path::Path::new("yaw")).unwrap();
     let mut sim = SimRobot::new(&RobotDescription::octopus3(), &sc).unwrap();
     let mut h = Holder::new(sim.ground_truth().actuator_length_m);
